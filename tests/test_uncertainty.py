@@ -171,3 +171,37 @@ def test_destabilising_values_destabilise_linear_and_nonlinear_plant():
         sim = qcar.simulate(pp, w["m_C"], controller=qcar.controllers.VelocityFeedback(R=R), t_end=4.0,
                             initial={"z_C": 0.02})
         assert (_envelope_growth(sim) > 1.0) == grows
+
+
+def _nominal_T(m, R):
+    """Independent truth for Fig. 7b's performance channel: the loop closed with
+    python-control's own algebra, d [N] -> z_C_dot [m/s] with u = d + R y."""
+    G = ct.ss(linearize(P, m, outputs=("z_C_dot",)))[0, 2] * qcar.linear.actuator_model(P)
+    meas = qcar.linear.loop_delay_model(1e-3) * qcar.linear.sensor_model(P, "velocity")
+    return ct.feedback(G, R * meas, sign=1)
+
+
+def test_robust_performance_setup_fig7b():
+    """Fig. 7b: mu with the fake performance block.  With no other uncertainty it is exactly
+    the weighted nominal gain |W T(jw)| (a 1x1 full block: mu = |M|); with input and strut
+    uncertainty over the mass range it is at least the robust-stability mu and at least the
+    weighted nominal gain at the LFR's nominal mass (mu over a larger structure)."""
+    R, omega = -3000.0, np.geomspace(5.0, 200.0, 40)
+    W = ct.tf([1.0, 2 * np.pi * 1.0], [1.0, 2 * np.pi * 10.0]) * 200.0  # low-pass comfort band
+    spec0 = U.UncertaintySpec(input_unc=0.0)
+    rp0 = robstab(U.rp_setup(P, U.point_lfr(P, spec0, 85.0), spec0, R, w_perf=ct.ss(W)), omega, refine_rounds=3)
+    T = _nominal_T(85.0, R)
+    dense = np.geomspace(5.0, 200.0, 4000)
+    truth = np.max(np.abs(np.squeeze((W * T)(1j * dense))))
+    assert 1 / rp0.lower == pytest.approx(truth, rel=2e-3)
+    assert 1 / rp0.upper == pytest.approx(truth, rel=2e-3)
+
+    spec = U.UncertaintySpec(eta_c=0.2, eta_d=0.2, input_unc=0.05)
+    plant = U.reduced_lfr(P, spec)
+    rp = robstab(U.rp_setup(P, plant, spec, R, w_perf=ct.ss(W)), omega, refine_rounds=2)
+    rs = robstab(U.rs_setup(P, plant, spec, R), omega, refine_rounds=2)
+    m_nom = float(U.mass_of(spec, 0.0))
+    nominal = np.max(np.abs(np.squeeze((W * _nominal_T(m_nom, R))(1j * omega))))
+    assert 1 / rp.lower >= (1 / rs.lower) * (1 - 1e-6)
+    assert 1 / rp.lower >= nominal * (1 - 1e-3)
+    assert rp.verified

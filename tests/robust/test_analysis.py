@@ -26,6 +26,22 @@ def test_robstab_robustandoptimalcontrol_jl_case():
     assert m.verified and abs(m.max_real_pole) < 1e-6
 
 
+def test_robstab_peak_at_infinite_frequency_reports_checkable_values():
+    """|T(jw)| = |0.5 + 0.9 jw| / |1 + jw| rises to 0.9 as w -> inf: the margin is 1/0.9
+    exactly (a pole escaping to infinity).  The destabilising value must still be reported,
+    at a finite frequency, and put a pole on the imaginary axis there."""
+    d = ucomplex("d", 0.0, radius=1.0)
+    T = (0.9 * s + 0.5) / (s + 1)
+    m = robstab(feedback(ct.tf(1, 1), T * d))
+    assert m.lower == pytest.approx(1 / 0.9, rel=1e-6)
+    assert m.upper == pytest.approx(1 / 0.9, rel=1e-6)
+    assert np.isfinite(m.critical_frequency) and m.critical_frequency > 100
+    w = m.critical_frequency
+    t = (0.9j * w + 0.5) / (1j * w + 1)
+    assert m.destabilizing["d"] == pytest.approx(-1 / t, rel=1e-6)  # 1 + T(jw) d = 0
+    assert m.verified and abs(m.max_real_pole) < 1e-6 * w
+
+
 def _pi_loop():
     """Plant 1/(s^2 + c s + k) under PI control Kp + Ki/s: stable iff c (k + Kp) > Ki."""
     c = ureal("c", 1.0, percent=50)

@@ -246,6 +246,27 @@ def test_matches_lmi_solver():
     assert fast.upper == pytest.approx(beta, rel=5e-3)
 
 
+def test_upper_bound_invariant_to_structured_scaling():
+    """mu and the D-G bound are invariant under M -> D M D^-1 with D commuting with the
+    structure.  A badly scaled M (sigma_max 1e5 times the balanced norm, as the suspension
+    model's responses are) once stopped the optimiser at its start; both must reach the LMI
+    optimum to 1 %."""
+    pytest.importorskip("cvxpy")
+    from qcar.robust.mu import lmi_upper_bound
+    rng = np.random.default_rng(5)
+    blk = [[-1, 0], [-1, 0], [-3, 0], [1, 1]]
+    M = crandn(rng, 6, 6)
+    d = np.array([1e3, 1.0, 1e-2, 1e-2, 1e-2, 1e2])
+    M2 = (d[:, None] * M) / d[None, :]
+    assert np.linalg.norm(M2, 2) > 1e4 * np.linalg.norm(M, 2)
+    beta, _ = lmi_upper_bound(M, blk, rtol=1e-5)
+    for A in (M, M2):
+        r = mussv(A, blk)
+        assert check_upper_bound(A, blk, r.upper, r.scalings)[0]
+        assert r.upper == pytest.approx(beta, rel=1e-2)
+        assert r.lower <= r.upper
+
+
 # ---------------------------------------------------------------- bad input
 def test_bad_input_errors():
     M = np.eye(3)

@@ -205,16 +205,23 @@ def robstab(sys, omega=None, *, fixed=(), tol=1e-6, progress=None, **mussv_kw):
     else:
         sw = mu_sweep(resp, blk, grid, progress=progress, **mussv_kw)
     peak_u, peak_l, wl, Delta = sw.peak_upper, sw.peak_lower, sw.lower_frequency, sw.delta
+    limit_l = 0.0
     # high-frequency limit: mu(D11) (well-posedness) can exceed the finite-frequency peak
     if D11.size and np.abs(D11).max() > 0 and not dt:
         inf = mussv(D11, blk)
-        if inf.upper > peak_u:
-            peak_u = inf.upper
+        peak_u = max(peak_u, inf.upper)
         if inf.lower > peak_l:
-            peak_l, wl, Delta = inf.lower, float("inf"), inf.delta
-    peak_u = max(peak_u, peak_l)
+            # A pole escaping to infinity.  The limit bounds the margin; for values that can be
+            # checked (a pole on the axis), realise it at a high finite frequency, where
+            # M11(jw) ~ D11.
+            limit_l = inf.lower
+            w_hi = 1e3 * max(float(np.max(grid)), 1.0)
+            hi = mussv(resp([w_hi]), blk)
+            if hi.lower[0] > peak_l:
+                peak_l, wl, Delta = float(hi.lower[0]), w_hi, hi.delta[0]
+    peak_u = max(peak_u, peak_l, limit_l)
     lower = 1 / peak_u if peak_u > 0 else float("inf")
-    upper = 1 / peak_l if peak_l > 0 else float("inf")
+    upper = 1 / max(peak_l, limit_l) if max(peak_l, limit_l) > 0 else float("inf")
     destab, verified, growth = {}, False, float("nan")
     if peak_l > 0 and np.isfinite(wl):
         destab = _engineering_values(Delta, blk, names, atoms, wl)

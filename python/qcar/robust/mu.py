@@ -265,10 +265,11 @@ def osborne(Mp, st, sweeps=30):
 class _Upper:
     """Objective lambda_max(Mh^H Mh + j(G Mh - Mh^H G)), Mh = T M T^-1, and its gradient.
 
-    Parameters: for a repeated block the real and imaginary parts of a full k x k T_i
-    (D_i = T_i^H T_i), for a full block log t_i (T_i = t_i I), for a real block the k^2
-    real parameters of a Hermitian Ghat_i.  Index arrays are precomputed so that packing and
-    gradient gathering are single fancy-indexing operations."""
+    Parameters: for a repeated block T_i = diag(e^s) C with C unit upper triangular
+    (D_i = T_i^H T_i: k log-scales and the k(k-1)/2 complex entries of C), for a full block
+    log t_i (T_i = t_i I), for a real block the k^2 real parameters of a Hermitian Ghat_i.
+    Log-scales matter: the optimal D of real-parameter problems often spans 1e4..1e7, which a
+    gradient method crosses slowly in linear coordinates."""
 
     def __init__(self, Mp, st):
         self.M, self.st, self.S = Mp, st, st.size
@@ -283,8 +284,8 @@ class _Upper:
                 n += 1
             else:
                 k = b.size
-                self.rep.append((n, sl, flat(sl, sl), flat(sl, sl).reshape(k, k).T.ravel()))
-                n += 2 * k * k
+                self.rep.append((n, sl, np.triu_indices(k, 1)))
+                n += k * k
         for b, sl in zip(st.blocks, st.slots):
             if b.kind == "real":
                 k = b.size
@@ -301,9 +302,8 @@ class _Upper:
         x = np.zeros(self.n)
         for i0, sl in self.full_t:
             x[i0] = logd[sl[0]]
-        for i0, sl, _, _ in self.rep:
-            k = len(sl)
-            x[i0 : i0 + k * k] = np.diag(np.exp(logd[sl])).ravel()
+        for i0, sl, _ in self.rep:
+            x[i0 : i0 + len(sl)] = logd[sl]
         if Ghat is not None:
             for i0, k, d, up, lo in self.gblk:
                 x[i0 : i0 + k * k] = np.concatenate([Ghat.flat[d].real, Ghat.flat[up].real, Ghat.flat[up].imag])
@@ -318,18 +318,28 @@ class _Upper:
             e = np.exp(np.clip(x[i0], -50, 50))
             T[sl * S + sl] = e
             Ti[sl, sl] = 1 / e
-        for i0, sl, idx, _ in self.rep:
-            k = len(sl)
-            B = x[i0 : i0 + k * k] + 1j * x[i0 + k * k : i0 + 2 * k * k]
-            T[idx] = B
-            Ti[sl[0] : sl[-1] + 1, sl[0] : sl[-1] + 1] = np.linalg.inv(B.reshape(k, k))
+        T = T.reshape(S, S)
+        for i0, sl, iu in self.rep:
+            e, C = self._rep_factors(x, i0, len(sl), iu)
+            blk = slice(sl[0], sl[-1] + 1)
+            T[blk, blk] = e[:, None] * C
+            Ti[blk, blk] = np.linalg.inv(C) / e[None, :]
         for i0, k, d, up, lo in self.gblk:
             m = len(up)
             G[d] = x[i0 : i0 + k]
             a, b = x[i0 + k : i0 + k + m], x[i0 + k + m : i0 + k + 2 * m]
             G[up] = a + 1j * b
             G[lo] = a - 1j * b
-        return T.reshape(S, S), Ti, G.reshape(S, S)
+        return T, Ti, G.reshape(S, S)
+
+    @staticmethod
+    def _rep_factors(x, i0, k, iu):
+        """(e^s, C) of a repeated block's T = diag(e^s) C."""
+        m = len(iu[0])
+        e = np.exp(np.clip(x[i0 : i0 + k], -50, 50))
+        C = np.eye(k, dtype=complex)
+        C[iu] = x[i0 + k : i0 + k + m] + 1j * x[i0 + k + m : i0 + k + 2 * m]
+        return e, C
 
     def hermitian(self, x):
         T, Ti, G = self.unpack(x)
@@ -368,11 +378,16 @@ class _Upper:
         g = np.empty_like(x)
         for i0, sl in self.full_t:
             g[i0] = np.exp(x[i0]) * np.real(K[sl * self.S + sl].sum())
-        for i0, sl, idx, idxT in self.rep:
-            k2 = len(sl) ** 2
-            Kb = K[idxT]  # d f / d T_ab = Re K_ba (and -Im K_ba for the imaginary part)
-            g[i0 : i0 + k2] = Kb.real
-            g[i0 + k2 : i0 + 2 * k2] = -Kb.imag
+        K = K.reshape(self.S, self.S)
+        for i0, sl, iu in self.rep:
+            # df = Re tr(K_b dT) over the block; with T = E C: dT = dE C + E dC
+            k, m = len(sl), len(iu[0])
+            e, C = self._rep_factors(x, i0, k, iu)
+            Kb = K[sl[0] : sl[-1] + 1, sl[0] : sl[-1] + 1]
+            g[i0 : i0 + k] = e * np.real(np.einsum("ab,ba->a", C, Kb))
+            gc = (e[:, None] * Kb.T)[iu]  # d f / d C_ab = K_ba e_a (complex: Re, -Im)
+            g[i0 + k : i0 + k + m] = gc.real
+            g[i0 + k + m : i0 + k + 2 * m] = -gc.imag
         for i0, k, d, up, lo in self.gblk:
             m = len(up)
             Fab, Fba = F[up], F[lo]
@@ -390,6 +405,7 @@ class _NonPositive(Exception):
 
 
 _TAUS = (1e-2, 1e-3, 1e-4)  # soft-max widths relative to the starting bound
+_DENSE_BFGS_MAX = 400  # parameters up to which the upper bound uses dense BFGS
 
 
 def _upper_one(Mp, st, x0, maxiter, taus=None, target=None):
@@ -405,12 +421,23 @@ def _upper_one(Mp, st, x0, maxiter, taus=None, target=None):
         return float(np.sqrt(max(best, 0.0))), best_x, prob
     x = x0
     scale = max(best, 1e-300)
+
+    def scaled(x, tau):
+        # L-BFGS-B's ftol test is relative to max(|f|, 1): an objective far below 1 (a matrix
+        # normalised by sigma_max, whose balanced bound is much smaller) stops it at once.
+        f, g = prob.fun(x, tau)
+        return f / scale, g / scale
+
+    # Dense BFGS converges far better than L-BFGS on the ill-conditioned scalings of
+    # real-parameter problems (suspension model: within 1 % of the LMI optimum where
+    # L-BFGS stalled 5-150 % above it); its O(n^2) update only pays up to a few hundred
+    # parameters.
+    dense = prob.n <= _DENSE_BFGS_MAX
+    opts = {"maxiter": maxiter, "gtol": 1e-10} if dense else {"maxiter": maxiter, "gtol": 1e-10, "ftol": 1e-10}
     try:
         for rel in taus or _TAUS:
-            res = optimize.minimize(
-                prob.fun, x, args=(rel * scale,), jac=True, method="L-BFGS-B",
-                options={"maxiter": maxiter, "gtol": 1e-10 * scale, "ftol": 1e-10},
-            )
+            res = optimize.minimize(scaled, x, args=(rel * scale,), jac=True,
+                                    method="BFGS" if dense else "L-BFGS-B", options=opts)
             v = prob.value(res.x)
             if v < best:
                 best, best_x = v, res.x
@@ -843,10 +870,13 @@ def _report(progress, i, N):
 def _mussv_one(M, Mp, st, logd, x_prev, lower, restarts, refine, maxiter, rng, target=None, rng_power=None):
     """Bounds for one matrix.  Returns (upper, lower, Delta, (D_l, D_r, G), x)."""
     rng_power = rng if rng_power is None else rng_power
-    s = np.linalg.norm(Mp, 2)
-    if s == 0:
+    if not np.any(Mp):
         return 0.0, 0.0, np.zeros((st.cols, st.rows), complex), _unit_scalings(st), None
-    Mn = Mp / s  # mu is homogeneous; optimise on a unit-norm matrix
+    # mu is homogeneous: optimise on the matrix normalised by its Osborne-balanced norm (the
+    # starting bound), so the objective starts at 1 whatever the scaling of M
+    e = np.exp(logd)
+    s = np.linalg.norm((e[:, None] * Mp) / e[None, :], 2)
+    Mn = Mp / s
     prob = _Upper(Mn, st)
     tn = None if target is None else target / s
     beta, x, prob = _upper_one(Mn, st, prob.x_from(logd), maxiter, target=tn)
@@ -1021,7 +1051,7 @@ def frequency_response(sys, omega):
 
 
 def mu_sweep(sys, blk, omega=None, *, refine_rounds=10, n_peaks=3, lower="peaks", progress=None,
-             solver=None, freq_rtol=1e-4, **mussv_kw):
+             solver=None, freq_rtol=1e-4, screen_maxiter=40, **mussv_kw):
     """mussv over frequency with a grid that refines itself around the peaks.
 
     sys: python-control StateSpace/TransferFunction (its frequency response is the M
@@ -1035,10 +1065,18 @@ def mu_sweep(sys, blk, omega=None, *, refine_rounds=10, n_peaks=3, lower="peaks"
     n_peaks largest local maxima of the final upper bound and up to 8 grid points within 10 % of
     each peak's frequency (NaN elsewhere: the lower bound
     matters at the peak and costs more than the upper bound); True everywhere; False never.
-    solver: replaces mussv (same call and result attributes), e.g. a skew-mu solver."""
+    solver: replaces mussv (same call and result attributes), e.g. a skew-mu solver.
+    screen_maxiter: with mussv, every frequency is first bounded with this few iterations
+    (a valid but looser bound); then, largest first, frequencies are re-optimised with the full
+    iteration count until no screened value exceeds the largest re-optimised one, so the
+    peak is as tight as a full run at every point while far-below-peak points stay cheap
+    (None: full iterations everywhere)."""
     import control as ct
 
+    screening = solver is None and screen_maxiter is not None
     solver = solver or mussv
+    full_kw = dict(mussv_kw)
+    screen_kw = {**mussv_kw, "maxiter": min(screen_maxiter, mussv_kw.get("maxiter", 300))} if screening else full_kw
 
     is_lti = isinstance(sys, ct.LTI)
     if omega is None and isinstance(sys, ct.FrequencyResponseData):
@@ -1053,17 +1091,34 @@ def mu_sweep(sys, blk, omega=None, *, refine_rounds=10, n_peaks=3, lower="peaks"
     store = {}
     response = (lambda ws: frequency_response(sys, ws)) if is_lti else sys
 
-    def evaluate(ws, with_lower):
-        ws = np.array([w for w in ws if w not in store or (with_lower and np.isnan(store[w][1]))])
+    polished = set()  # frequencies bounded with the full iteration count
+
+    def evaluate(ws, with_lower, full=not screening):
+        ws = np.array([w for w in ws if w not in store or (with_lower and np.isnan(store[w][1]))
+                       or (full and w not in polished)])
         if ws.size == 0:
             return
-        res = solver(response(ws), blk, lower=with_lower, progress=progress, **mussv_kw)
+        res = solver(response(ws), blk, lower=with_lower, progress=progress, **(full_kw if full else screen_kw))
         for i, w in enumerate(ws):
-            lo = res.lower[i] if with_lower else np.nan
+            lo = res.lower[i] if with_lower else (store[w][1] if w in store else np.nan)
+            delta = res.delta[i] if with_lower or w not in store else store[w][2]
             up = res.upper[i] if w not in store else min(store[w][0], res.upper[i])
-            store[w] = (max(up, lo) if with_lower else up, lo, res.delta[i])  # bounds never cross
+            store[w] = (max(up, lo) if np.isfinite(lo) else up, lo, delta)  # bounds never cross
+            if full:
+                polished.add(w)
+
+    def polish():
+        # re-optimise, largest screened bound first, until none exceeds the best full bound
+        while screening:
+            peak = max((store[w][0] for w in polished), default=-np.inf)
+            todo = sorted((w for w in store if w not in polished and store[w][0] > peak),
+                          key=lambda w: -store[w][0])[:4]
+            if not todo:
+                return
+            evaluate(todo, False, full=True)
 
     evaluate(omega, lower is True)
+    polish()
     fr = is_lti and isinstance(sys, ct.FrequencyResponseData)
     for _ in range(0 if fr else refine_rounds):
         ws = np.array(sorted(store))
@@ -1078,6 +1133,7 @@ def mu_sweep(sys, blk, omega=None, *, refine_rounds=10, n_peaks=3, lower="peaks"
         if not new:
             break
         evaluate(new, lower is True)
+        polish()
     ws = np.array(sorted(store))
     if lower == "peaks":
         # The lower bound's own peak can sit beside the upper bound's (real-mu lower bounds are not
@@ -1089,7 +1145,7 @@ def mu_sweep(sys, blk, omega=None, *, refine_rounds=10, n_peaks=3, lower="peaks"
             band = np.flatnonzero((ws >= ws[k] / 1.1) & (ws <= ws[k] * 1.1))
             near.add(k)
             near.update(band[np.linspace(0, len(band) - 1, min(len(band), 8)).round().astype(int)])
-        evaluate(ws[sorted(near)], True)
+        evaluate(ws[sorted(near)], True, full=True)
     ub = np.array([store[w][0] for w in ws])
     lb = np.array([store[w][1] for w in ws])
     ku = int(np.argmax(ub))
