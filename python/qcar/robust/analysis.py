@@ -209,16 +209,18 @@ def robstab(sys, omega=None, *, fixed=(), tol=1e-6, progress=None, **mussv_kw):
     # high-frequency limit: mu(D11) (well-posedness) can exceed the finite-frequency peak
     if D11.size and np.abs(D11).max() > 0 and not dt:
         inf = mussv(D11, blk)
-        peak_u = max(peak_u, inf.upper)
         if inf.lower > peak_l:
-            # A pole escaping to infinity.  The limit bounds the margin; for values that can be
+            limit_l = inf.lower  # bounds the margin whatever is reported below
+        if inf.lower > peak_l and inf.upper >= peak_u * (1 - 1e-6):
+            # The peak is the limit: a pole escaping to infinity.  For values that can be
             # checked (a pole on the axis), realise it at a high finite frequency, where
-            # M11(jw) ~ D11.
-            limit_l = inf.lower
+            # M11(jw) ~ D11.  (When the finite-frequency upper peak is higher, the peak is
+            # there and its own lower bound and values are reported.)
             w_hi = 1e3 * max(float(np.max(grid)), 1.0)
             hi = mussv(resp([w_hi]), blk)
             if hi.lower[0] > peak_l:
                 peak_l, wl, Delta = float(hi.lower[0]), w_hi, hi.delta[0]
+        peak_u = max(peak_u, inf.upper)
     peak_u = max(peak_u, peak_l, limit_l)
     lower = 1 / peak_u if peak_u > 0 else float("inf")
     upper = 1 / max(peak_l, limit_l) if max(peak_l, limit_l) > 0 else float("inf")
@@ -231,8 +233,14 @@ def robstab(sys, omega=None, *, fixed=(), tol=1e-6, progress=None, **mussv_kw):
 
 
 def _verify_destabilising(sys, values, dt, tol):
-    """Evaluate the system at the values; True if a pole is on or right of the axis."""
-    ev = as_uncertain(sys).evaluate(values)
+    """Evaluate the system at the values; True if a pole is on or right of the axis, or if
+    the interconnection is ill-posed there (I - D Delta singular: a pole at infinity)."""
+    try:
+        ev = as_uncertain(sys).evaluate(values)
+    except UncertainError as e:
+        if "ill-posed" not in str(e):
+            raise
+        return True, float("inf")
     Acl = ev.A if hasattr(ev, "A") else np.zeros((0, 0))
     growth = _max_growth(np.asarray(Acl), dt)
     return bool(growth >= -tol), growth

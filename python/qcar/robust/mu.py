@@ -405,7 +405,24 @@ class _NonPositive(Exception):
 
 
 _TAUS = (1e-2, 1e-3, 1e-4)  # soft-max widths relative to the starting bound
-_DENSE_BFGS_MAX = 400  # parameters up to which the upper bound uses dense BFGS
+_DENSE_BFGS_MAX = 200  # parameters up to which the upper bound uses dense BFGS (L-BFGS beyond)
+
+
+class _StallStop:
+    """Optimiser callback: stop a stage once the objective has gained less than a relative
+    _STALL_RTOL over the last _STALL_WINDOW iterations (BFGS has no ftol of its own)."""
+
+    def __init__(self):
+        self.hist = []
+
+    def __call__(self, intermediate_result):
+        f = float(intermediate_result.fun)
+        self.hist.append(f)
+        if len(self.hist) > _STALL_WINDOW and self.hist[-1 - _STALL_WINDOW] - f <= _STALL_RTOL * abs(f):
+            raise StopIteration
+
+
+_STALL_WINDOW, _STALL_RTOL = 20, 1e-5
 
 
 def _upper_one(Mp, st, x0, maxiter, taus=None, target=None):
@@ -430,13 +447,13 @@ def _upper_one(Mp, st, x0, maxiter, taus=None, target=None):
 
     # Dense BFGS converges far better than L-BFGS on the ill-conditioned scalings of
     # real-parameter problems (suspension model: within 1 % of the LMI optimum where
-    # L-BFGS stalled 5-150 % above it); its O(n^2) update only pays up to a few hundred
+    # L-BFGS stalled 5-150 % above it); its O(n^2) update only pays up to a couple of hundred
     # parameters.
     dense = prob.n <= _DENSE_BFGS_MAX
     opts = {"maxiter": maxiter, "gtol": 1e-10} if dense else {"maxiter": maxiter, "gtol": 1e-10, "ftol": 1e-10}
     try:
         for rel in taus or _TAUS:
-            res = optimize.minimize(scaled, x, args=(rel * scale,), jac=True,
+            res = optimize.minimize(scaled, x, args=(rel * scale,), jac=True, callback=_StallStop(),
                                     method="BFGS" if dense else "L-BFGS-B", options=opts)
             v = prob.value(res.x)
             if v < best:
