@@ -24,6 +24,14 @@ def random_problem(blk, seed, real_matrix):
     return rng.standard_normal((p, q)) if real_matrix else crandn(rng, p, q)
 
 
+def assert_brackets(M, blk, res, truth):
+    """upper >= exact >= lower, the search finds the worst perturbation to 2 %, valid result."""
+    assert res.lower <= truth * (1 + 1e-6)
+    assert res.upper >= truth * (1 - 1e-6)
+    assert res.lower >= 0.98 * truth
+    assert_valid(M, blk, res)
+
+
 def assert_valid(M, blk, res):
     """Every result must carry its own proof: a certificate for upper, a singular I - M Delta."""
     ok, lmax = check_upper_bound(M, blk, res.upper * (1 + 1e-6) + 1e-12, res.scalings)
@@ -173,10 +181,7 @@ def test_mixed_structure_brackets_brute_force(seed):
     blk = [[-1, 0], [-1, 0], [1, 0]]
     res = mussv(M, blk)
     truth = brute_two_real_one_complex(M)
-    assert res.lower <= truth * (1 + 1e-6)
-    assert res.upper >= truth * (1 - 1e-6)
-    assert res.lower >= 0.98 * truth  # the search finds the worst perturbation
-    assert_valid(M, blk, res)
+    assert_brackets(M, blk, res, truth)
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -186,10 +191,7 @@ def test_real_structure_brackets_brute_force(seed):
     blk = [[-1, 0], [-1, 0], [-1, 0]]
     res = mussv(M, blk)
     truth = brute_three_real(M)
-    assert res.lower <= truth * (1 + 1e-6)
-    assert res.upper >= truth * (1 - 1e-6)
-    assert res.lower >= 0.98 * truth
-    assert_valid(M, blk, res)
+    assert_brackets(M, blk, res, truth)
 
 
 # ---------------------------------------------------------------- random structures
@@ -327,10 +329,7 @@ def test_repeated_real_structure_brackets_brute_force(seed):
     blk = [[-2, 0], [-1, 0]]
     res = mussv(M, blk)
     truth = brute_repeated_real(M)
-    assert res.lower <= truth * (1 + 1e-6)
-    assert res.upper >= truth * (1 - 1e-6)
-    assert res.lower >= 0.98 * truth
-    assert_valid(M, blk, res)
+    assert_brackets(M, blk, res, truth)
 
 
 # ---------------------------------------------------------------- power-iteration lower bound

@@ -7,7 +7,7 @@ from .analysis import (RobStabResult, SkewMuResult, WcGainResult, allpass_interp
                        skew_mussv, wcgain)
 from .mu import (BlockStructure, MuInputError, MuResult, Scalings, SweepResult, check_upper_bound,
                  lmi_upper_bound, mu_sweep, mussv, verify_delta)
-from .uncertain import (UComplex, UncertainError, UncertainSystem, UReal, ULTIDyn, append,
+from .uncertain import (IllPosedError, UComplex, UncertainError, UncertainSystem, UReal, ULTIDyn, append,
                         as_uncertain, feedback, hstack, inv, lft, lftdata, parallel, series,
                         ucomplex, ultidyn, ureal, usample, vstack)
 
@@ -17,5 +17,5 @@ __all__ = [
     "hstack", "vstack", "inv", "usample", "as_uncertain", "robstab", "wcgain",
     "allpass_interpolation", "MuResult", "Scalings", "SweepResult", "BlockStructure",
     "RobStabResult", "WcGainResult", "SkewMuResult", "UncertainSystem", "UReal", "UComplex",
-    "ULTIDyn", "MuInputError", "UncertainError",
+    "ULTIDyn", "MuInputError", "UncertainError", "IllPosedError",
 ]

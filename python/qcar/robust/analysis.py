@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .mu import BlockStructure, MuInputError, MuResult, mu_sweep, mussv
-from .uncertain import UComplex, ULTIDyn, UReal, UncertainError, as_uncertain, lftdata
+from .uncertain import IllPosedError, UComplex, ULTIDyn, UReal, UncertainError, as_uncertain, lftdata
 
 __all__ = ["robstab", "wcgain", "skew_mussv", "RobStabResult", "WcGainResult", "SkewMuResult",
            "allpass_interpolation"]
@@ -211,15 +211,15 @@ def robstab(sys, omega=None, *, fixed=(), tol=1e-6, progress=None, **mussv_kw):
         inf = mussv(D11, blk)
         if inf.lower > peak_l:
             limit_l = inf.lower  # bounds the margin whatever is reported below
-        if inf.lower > peak_l and inf.upper >= peak_u * (1 - 1e-6):
-            # The peak is the limit: a pole escaping to infinity.  For values that can be
-            # checked (a pole on the axis), realise it at a high finite frequency, where
-            # M11(jw) ~ D11.  (When the finite-frequency upper peak is higher, the peak is
-            # there and its own lower bound and values are reported.)
-            w_hi = 1e3 * max(float(np.max(grid)), 1.0)
-            hi = mussv(resp([w_hi]), blk)
-            if hi.lower[0] > peak_l:
-                peak_l, wl, Delta = float(hi.lower[0]), w_hi, hi.delta[0]
+            if inf.upper >= peak_u * (1 - 1e-6):
+                # The peak is the limit: a pole escaping to infinity.  For values that can be
+                # checked (a pole on the axis), realise it at a high finite frequency, where
+                # M11(jw) ~ D11.  (When the finite-frequency upper peak is higher, the peak is
+                # there and its own lower bound and values are reported.)
+                w_hi = 1e3 * max(float(np.max(grid)), 1.0)
+                hi = mussv(resp([w_hi]), blk)
+                if hi.lower[0] > peak_l:
+                    peak_l, wl, Delta = float(hi.lower[0]), w_hi, hi.delta[0]
         peak_u = max(peak_u, inf.upper)
     peak_u = max(peak_u, peak_l, limit_l)
     lower = 1 / peak_u if peak_u > 0 else float("inf")
@@ -237,9 +237,7 @@ def _verify_destabilising(sys, values, dt, tol):
     the interconnection is ill-posed there (I - D Delta singular: a pole at infinity)."""
     try:
         ev = as_uncertain(sys).evaluate(values)
-    except UncertainError as e:
-        if "ill-posed" not in str(e):
-            raise
+    except IllPosedError:
         return True, float("inf")
     Acl = ev.A if hasattr(ev, "A") else np.zeros((0, 0))
     growth = _max_growth(np.asarray(Acl), dt)

@@ -22,6 +22,7 @@ import numpy as np
 
 __all__ = [
     "UncertainError",
+    "IllPosedError",
     "UReal",
     "UComplex",
     "ULTIDyn",
@@ -44,6 +45,10 @@ __all__ = [
 
 class UncertainError(ValueError):
     """Bad argument for an uncertain object (names the argument, the value and what is allowed)."""
+
+
+class IllPosedError(UncertainError):
+    """An interconnection with an algebraic loop of unit gain (I - K D singular)."""
 
 
 # --------------------------------------------------------------------------------------
@@ -397,7 +402,7 @@ def _interconnect(sys, Tin, K, Tout):
     Ib = np.eye(D22.shape[0])
     L = np.eye(K.shape[0]) - K @ D22
     if np.linalg.cond(L) > 1e12:
-        raise UncertainError("ill-posed interconnection: I - K D is singular (an algebraic loop with unit gain)")
+        raise IllPosedError("ill-posed interconnection: I - K D is singular (an algebraic loop with unit gain)")
     E = np.linalg.inv(L)
     EK, ET = E @ K, E @ Tin
     An = A + B2 @ EK @ C2
