@@ -30,7 +30,7 @@ def test_simulate_single_run_writes_signals_and_table(capsys, tmp_path):
                        "--duration", "1", "--signals", str(sig), "--out", str(table), "--json")
     assert code == 0
     row = json.loads(out)[0]
-    assert row["ended"] == "completed" and row["stable"] == "True"
+    assert row["ended"] == "completed" and row["stable"] is True
     assert float(row["rms_acc"]) > 0
     header = sig.read_text().splitlines()[0].split(",")
     assert "z_C" in header and "F_act" in header
@@ -44,7 +44,7 @@ def test_simulate_batch_reports_instability(capsys, tmp_path):
                          "bump:0.01:0.5", "--duration", "2", "--out", str(out_csv))
     assert code == 0
     assert "45 kg velocity:-12000 bump: not settled" in out
-    assert "2/2 cases" in err  # progress
+    assert err == ""  # the progress bar is quiet when stderr is not a terminal (tests/test_new_user.py: on a tty)
     lines = out_csv.read_text().splitlines()
     assert len(lines) == 3 and "stable" in lines[0]
 

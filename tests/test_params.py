@@ -69,7 +69,7 @@ def test_strut_that_cannot_hold_the_payload(rig):
 
 
 @pytest.mark.parametrize("changes, message", [
-    ({"masses.m_W": -19.0}, r"masses.m_W = -19.0 kg is outside the allowed range \(0, inf\)"),
+    ({"masses.m_W": -19.0}, r"masses.m_W = -19.0 kg is outside the allowed range \(0, 10000\]"),
     ({"masses.m_W": float("nan")}, "masses.m_W = nan must be finite"),
     ({"geometry.l_A": 0.0}, "geometry.l_A = 0.0 m is outside"),
     ({"geometry.phi_min_deg": 100.0, "geometry.phi_max_deg": 90.0}, "phi_min_deg = 100.0 must be below"),

@@ -10,7 +10,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -58,10 +57,10 @@ def make_certificate(p, rig_source: str, controller: str, analysis: dict) -> dic
 
 def save(cert: dict, path) -> None:
     """Writes atomically: a half-written certificate never exists."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(cert, indent=2) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    from qcar.outfiles import atomic_write
+
+    with atomic_write(path, "--out") as fh:
+        fh.write(json.dumps(cert, indent=2) + "\n")
 
 
 def load(path) -> dict:

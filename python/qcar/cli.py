@@ -12,6 +12,12 @@ import numpy as np
 
 __all__ = ["main", "parse_masses"]
 
+# Exit codes (README "Exit codes"): 0 done; 1 a --check verdict failed (or the HIL run failed);
+# 2 bad input, one line on stderr, nothing written; 130 interrupted.
+EXIT_CHECK_FAILED = 1
+MAX_MASSES = 1000       # masses one command may expand to (a range is a list, not a stream)
+MAX_DURATION = 3600.0   # simulated seconds one command may ask for [s]
+
 
 class CliError(ValueError):
     """Bad command-line input: printed without a traceback, exit code 2."""
@@ -23,6 +29,8 @@ def parse_masses(text: str) -> list[float]:
         parts = [float(x) for x in text.split(":" if ":" in text else ",")]
     except ValueError:
         raise CliError(f"--mass {text!r}: use a number, a list 45,85,125 or a range 45:125[:step] (kg)") from None
+    if not all(math.isfinite(v) for v in parts):
+        raise CliError(f"--mass {text!r}: masses and steps must be finite kg")
     if ":" in text:
         if len(parts) not in (2, 3):
             raise CliError(f"--mass {text!r}: a range is lo:hi or lo:hi:step (kg)")
@@ -30,16 +38,57 @@ def parse_masses(text: str) -> list[float]:
         step = parts[2] if len(parts) == 3 else 10.0
         if not (step > 0 and hi >= lo):
             raise CliError(f"--mass {text!r}: need lo <= hi and a step > 0 (e.g. 45:125:10)")
+        if (hi - lo) / step >= MAX_MASSES:
+            raise CliError(f"--mass {text!r}: {(hi - lo) / step + 1:.3g} masses; the limit is {MAX_MASSES} "
+                           "(use a larger step)")
         n = int(math.floor((hi - lo) / step + 1e-9))
         values = [lo + i * step for i in range(n + 1)]
         if values[-1] < hi - 1e-9:
             values.append(hi)
     else:
         values = parts
+        if len(values) > MAX_MASSES:
+            raise CliError(f"--mass: {len(values)} masses; the limit is {MAX_MASSES}")
     for v in values:
         if not (math.isfinite(v) and v > 0):
             raise CliError(f"--mass {text!r}: masses must be positive, finite kg")
     return values
+
+
+def check_duration(value, option: str = "--duration", hi: float = MAX_DURATION) -> float:
+    """A simulated time [s] in (0, hi]: refused before anything is allocated or written."""
+    if not (math.isfinite(value) and 0 < value <= hi):
+        raise CliError(f"{option} {value!r}: must be a positive number of seconds, at most {hi:g} s")
+    return value
+
+
+def _check_threads(value):
+    if value is not None and not 1 <= value <= 1024:
+        raise CliError(f"--threads {value}: must be in 1..1024 (leave it out for all cores)")
+
+
+def _jsonable(v):
+    """numpy and Python scalars as JSON's own types (a bool stays a bool, not "False")."""
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, float, np.integer, np.floating)):
+        return float(v)
+    return str(v)
+
+
+def _write_table(path, option, rows) -> None:
+    """Rows as CSV (RFC 4180 quoting) or, for a .parquet name, Parquet; atomically."""
+    import csv
+
+    from qcar.outfiles import atomic_write, write_parquet
+
+    if str(path).endswith(".parquet"):
+        write_parquet({k: [r[k] for r in rows] for k in rows[0]}, path, option)
+        return
+    with atomic_write(path, option) as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
 
 
 def _load_rig(path):
@@ -85,6 +134,8 @@ def cmd_simulate(args) -> int:
     import qcar
     from qcar.report import metrics_table
 
+    check_duration(args.duration)
+    _check_threads(args.threads)
     p = _load_rig(args.rig)
     masses = parse_masses(args.mass)
     ctrls = [qcar.controllers.parse_controller_spec(c) for c in (args.controller or ["passive"])]
@@ -96,9 +147,9 @@ def cmd_simulate(args) -> int:
                             dt=args.dt, solver=args.solver, seed=args.noise_seed)
         rows = [dict(case=f"{masses[0]:g} kg {ctrls[0].spec} {roads[0].name}", **res.metrics())]
         if args.out:
-            _write_rows(args.out, rows)
+            _write_table(args.out, "--out", [{k: _jsonable(v) for k, v in r.items()} for r in rows])
         if args.signals:
-            res.to_csv(args.signals)
+            (res.to_parquet if args.signals.endswith(".parquet") else res.to_csv)(args.signals, "--signals")
         if args.plot:
             from qcar.report import plot_passive_vs_active
             base = qcar.simulate(p, masses[0], road=roads[0], controller="passive", t_end=args.duration, Ts=args.Ts,
@@ -109,33 +160,22 @@ def cmd_simulate(args) -> int:
     else:
         batch = qcar.simulate_batch(p, masses, ctrls, roads, t_end=args.duration, Ts=args.Ts, dt=args.dt,
                                     solver=args.solver, seed=args.noise_seed, threads=args.threads,
-                                    progress=not args.json)
+                                    progress=True)
         rows = [dict(case=f"{r['m_C']:g} kg {r['controller']} {r['road'].split(' ')[0]}", **r) for r in batch.rows()]
         if args.out:
-            batch.to_csv(args.out)
+            (batch.to_parquet if args.out.endswith(".parquet") else batch.to_csv)(args.out, "--out")
         ended = [(r["ended"] if r["ended"] != "completed" or r["stable"] else "not settled (self-sustained "
                   "oscillation)", r["reason"]) for r in batch.rows()]
     if args.json:
-        print(json.dumps([{k: (float(v) if isinstance(v, (np.floating, float)) else str(v)) for k, v in r.items()}
-                          for r in rows], indent=2))
+        print(json.dumps([{k: _jsonable(v) for k, v in r.items()} for r in rows], indent=2))
     else:
         print(metrics_table(rows))
         for (e, why), r in zip(ended, rows):
             if e != "completed":
                 print(f"{r['case']}: {e} {why}")
+    if args.check and not all(r["stable"] for r in rows):
+        return EXIT_CHECK_FAILED
     return 0
-
-
-def _write_rows(path, rows) -> None:
-    import csv
-    import os
-
-    tmp = f"{path}.tmp"
-    with open(tmp, "w", newline="", encoding="utf-8") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    os.replace(tmp, path)
 
 
 def _check_outputs(args, single: bool):
@@ -145,10 +185,12 @@ def _check_outputs(args, single: bool):
             if getattr(args, name, None):
                 raise CliError(f"--{name} needs a single run (one mass, controller and road); "
                                "use --out CSV for the table of a batch")
+    from qcar.outfiles import check_output
+
     for name in ("signals", "plot", "out"):
         path = getattr(args, name, None)
-        if path and not Path(path).resolve().parent.is_dir():
-            raise CliError(f"--{name} {path}: the directory {Path(path).resolve().parent} does not exist")
+        if path:
+            check_output(path, f"--{name}")
 
 
 # ---- qcar demo --------------------------------------------------------------------------------
@@ -159,8 +201,11 @@ def cmd_demo(args) -> int:
     import qcar
     from qcar.report import metrics_table, plot_passive_vs_active
 
+    from qcar.outfiles import check_output_dir
+
+    check_duration(args.duration)
     p = _load_rig(args.rig)
-    out = Path(args.out)
+    out = check_output_dir(args.out)
     out.mkdir(parents=True, exist_ok=True)
     m, R, T = 45.0, -3000.0, args.duration
     tr = qcar.trim(p, m)
@@ -237,9 +282,9 @@ def cmd_certify(args) -> int:
     if not isinstance(ctrl, qcar.controllers.VelocityFeedback):
         raise CliError(f"--controller {args.controller!r}: qcar certify analyses velocity feedback "
                        "(velocity:R) so far; state-space controllers cannot be certified yet")
-    out_path = Path(args.out)
-    if not out_path.resolve().parent.is_dir():
-        raise CliError(f"--out {args.out}: the directory {out_path.resolve().parent} does not exist")
+    from qcar.outfiles import check_output
+
+    out_path = check_output(args.out, "--out")
     summary, _ = analyse_gain(args, p, ctrl.R, quiet=False)
     cert = certificate.make_certificate(p, args.rig or "built-in test rig (qcar.Params.testrig())", ctrl.spec,
                                         summary)
@@ -258,6 +303,9 @@ def build_parser() -> argparse.ArgumentParser:
     # No abbreviated options: "--mas" must be an error, not quietly "--mass".
     parser = argparse.ArgumentParser(prog="qcar", allow_abbrev=False, description="Robust active-suspension control on a nonlinear "
                                      "quarter-car test rig: simulate, analyse (mu), run it on a CAN bus.")
+    import qcar
+
+    parser.add_argument("--version", action="version", version=f"qcar {qcar.__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     sub.add_parser = functools.partial(sub.add_parser, allow_abbrev=False)
 
@@ -287,6 +335,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--plot", metavar="PNG", help="plot z_C(t) of a single run against the passive rig")
     s.add_argument("--out", metavar="CSV", help="write the batch result table as CSV")
     s.add_argument("--json", action="store_true", help="print JSON")
+    s.add_argument("--check", action="store_true", help="exit 1 unless every run is stable (completed and settled)")
     s.set_defaults(func=cmd_simulate)
 
     d = sub.add_parser("demo", help="the main job: paper rig at 45 kg, passive vs R = -3000, its mu certificate "
@@ -344,6 +393,11 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print(f"qcar {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `qcar trim --json | head`: the reader left; no traceback
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit
+        return 1
 
 
 if __name__ == "__main__":

@@ -101,6 +101,10 @@ class DiscreteStateSpace(Controller):
         unknown = [n for n in self.inputs if n not in SENSOR_NAMES]
         if unknown:
             raise ControllerError(f"{self._where()}unknown controller input(s) {unknown}; allowed: {list(SENSOR_NAMES)}")
+        repeated = sorted({n for n in self.inputs if list(self.inputs).count(n) > 1})
+        if repeated:  # two B columns on one sensor: one of them would silently be dropped
+            raise ControllerError(f"{self._where()}controller inputs name {repeated} more than once; "
+                                  f"each sensor once, from {list(SENSOR_NAMES)}")
         m = len(self.inputs)
         A = _matrix(self.A, "A", self._where())
         if A.size == 0:  # a static gain: no controller states
@@ -163,7 +167,7 @@ class DiscreteStateSpace(Controller):
 def _matrix(value, name, where) -> np.ndarray:
     try:
         a = np.atleast_2d(np.asarray(value, dtype=float))
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise ControllerError(f"{where}controller matrix {name} must be numeric, got {value!r}") from None
     if not np.all(np.isfinite(a)):
         raise ControllerError(f"{where}controller matrix {name} has non-finite entries")

@@ -38,7 +38,11 @@ def trim(p: Params, m_C: float) -> Trim:
         t = _core.equilibrium(p.to_core(), float(m_C))
     except ValueError as e:
         raise ParamsError(str(e)) from None
-    return Trim(t.m_C, t.phi0, t.z_C0, t.F_S0, t.l_S0, t.F_R0, t.z_W0)
+    values = (t.m_C, t.phi0, t.z_C0, t.F_S0, t.l_S0, t.F_R0, t.z_W0)
+    if not all(math.isfinite(v) for v in values):  # overflow in the balance: never a trim to print
+        raise ParamsError(f"{p.source}: no finite equilibrium at m_C = {m_C:g} kg (the balance overflows: "
+                          "check the magnitudes of masses, spring and tyre)")
+    return Trim(*values)
 
 
 def trim_table(p: Params, masses) -> list[Trim]:

@@ -7,9 +7,13 @@ from __future__ import annotations
 
 import json
 import math
-import sys
+
+from qcar.progress import Bar
 
 __all__ = ["add_arguments", "add_analysis_arguments", "analyse_gain", "run", "parse_range"]
+
+
+MAX_FREQS = 5000  # each frequency costs a mussv run (~0.1 s): 5000 is already minutes
 
 
 class MuCliError(ValueError):
@@ -17,11 +21,15 @@ class MuCliError(ValueError):
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--gain", required=True, metavar="R",
-                        help="velocity-feedback gain R [N s/m] in F_act = R z_C_dot (the paper's R < 0)")
+    parser.add_argument("--gain", required=True, action="append", metavar="R",
+                        help="velocity-feedback gain R [N s/m] in F_act = R z_C_dot (the paper's R < 0); "
+                             "repeatable: one analysis each, overlaid in --plot")
     add_analysis_arguments(parser)
-    parser.add_argument("--plot", metavar="PNG", help="draw the mu bounds over frequency (paper Fig. 9 style)")
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--plot", metavar="PNG", help="draw the mu bounds over frequency (paper Fig. 9 style; "
+                                                       "the upper bound fully optimised at every frequency)")
+    parser.add_argument("--json", action="store_true",
+                        help="print JSON (one object per gain, with the frequency grid and both bounds)")
+    parser.add_argument("--check", action="store_true", help="exit 1 unless every gain is robustly stable")
 
 
 def add_analysis_arguments(parser) -> None:
@@ -75,7 +83,7 @@ def _check_level(name, v, hi=1.0):
         raise MuCliError(f"{name} {v!r}: must be in [0, {hi:g})")
 
 
-def analyse_gain(args, p, R: float, quiet: bool = False):
+def analyse_gain(args, p, R: float, quiet: bool = False, **sweep_kw):
     """The robust-stability analysis of F_act = R z_C_dot for the options in ``args`` (qcar mu and
     qcar certify share it). Returns (summary dict, analysis)."""
     import numpy as np
@@ -85,15 +93,21 @@ def analyse_gain(args, p, R: float, quiet: bool = False):
     m_range = parse_range(args.mass, p)
     _check_level("--param-unc", args.param_unc)
     _check_level("--input-unc", args.input_unc)
-    if args.freqs < 20:
-        raise MuCliError(f"--freqs {args.freqs}: need at least 20 frequencies")
+    if not 20 <= args.freqs <= MAX_FREQS:
+        raise MuCliError(f"--freqs {args.freqs}: need at least 20 frequencies and at most {MAX_FREQS}")
+    if not 0 <= args.order <= 2:  # the paper LFR fits 2 order + 1 coefficients to 5 trim points
+        raise MuCliError(f"--order {args.order}: the paper LFR's five trim points determine a rational fit of "
+                         "order 0, 1 or 2")
     spec = U.UncertaintySpec(m_range=m_range, eta_c=args.param_unc, eta_d=args.param_unc,
                              input_unc=args.input_unc)
     plant = U.plant_lfr(p, spec, args.lfr, order=args.order)
     omega = np.geomspace(1.0, 3000.0, args.freqs)
-    if not quiet:
-        print(f"qcar: {args.lfr} LFR, {args.freqs} frequencies ...", file=sys.stderr, flush=True)
-    a = U.analyse(p, spec, R, plant=plant, omega=omega)
+    bar = None if quiet else Bar(f"mu, R = {R:g}, {args.lfr} LFR", unit="freq", cumulative=True)
+    try:
+        a = U.analyse(p, spec, R, plant=plant, omega=omega, progress=bar, **sweep_kw)
+    finally:
+        if bar is not None:
+            bar.close()
     return _summary(a, R, spec, args.lfr, plant), a
 
 
@@ -102,19 +116,36 @@ def run(args) -> int:
     import qcar
 
     p = qcar.Params.from_toml(args.rig) if args.rig else qcar.Params.testrig()
-    R = _gain(args.gain)
-    out, a = analyse_gain(args, p, R, quiet=args.json)
-    m_range = out["mass_range"]
+    gains = [_gain(g) for g in args.gain]
+    if args.plot:
+        from qcar.outfiles import check_output
+
+        check_output(args.plot, "--plot")
+    # A plot shows the upper bound everywhere, so it must be the fully optimised one everywhere
+    # (not the cheap screening bound the verdict does not need away from the peak).
+    sweep_kw = dict(screen_maxiter=None) if args.plot else {}
+    results = [analyse_gain(args, p, R, quiet=args.json, **sweep_kw) for R in gains]
     if args.plot:
         from qcar.report import plot_mu_bounds
 
-        plot_mu_bounds(a.omega, a.upper, a.lower, args.plot,
-                       title=f"R = {R:g} N s/m, m_C in [{m_range[0]:g}, {m_range[1]:g}] kg, {args.lfr} LFR")
+        m_range = results[0][0]["mass_range"]
+        plot_mu_bounds([(f"R = {o['gain']:g} N s/m", a.omega, a.upper, a.lower) for o, a in results], args.plot,
+                       title=f"m_C in [{m_range[0]:g}, {m_range[1]:g}] kg, {args.lfr} LFR")
     if args.json:
-        print(json.dumps(out, indent=2))
+        objs = [dict(o, frequency_rad_s=a.omega.tolist(), mu_upper=_finite_list(a.upper),
+                     mu_lower=_finite_list(a.lower)) for o, a in results]
+        print(json.dumps(objs[0] if len(objs) == 1 else objs, indent=2))
     else:
-        _print(out)
+        for o, _ in results:
+            _print(o)
+    if args.check and not all(o["robustly_stable"] for o, _ in results):
+        return 1
     return 0
+
+
+def _finite_list(values) -> list:
+    """JSON has no NaN: bounds not computed at a frequency are null."""
+    return [float(v) if math.isfinite(v) else None for v in values]
 
 
 def _summary(a, R, spec, kind, plant) -> dict:
@@ -142,5 +173,9 @@ def _print(o) -> None:
     if o["critical_frequency"] is not None:
         print(f"  critical frequency {o['critical_frequency']:.1f} rad/s ({o['critical_frequency_hz']:.2f} Hz)")
     w = o["worst"]
-    print(f"  worst: m_C = {w['m_C']:.1f} kg (delta_TP = {w['delta_TP']:+.3f}), c_C0 = {w['c_C0']:.0f} N/m, "
+    # robstab's destabilising point is the specified uncertainty scaled by 1/mu: the point at the
+    # margin, outside the range when mu < 1; say which.
+    where = "inside" if o["mass_range"][0] <= w["m_C"] <= o["mass_range"][1] else "outside"
+    print(f"  destabilising point at the margin (uncertainty scaled by 1/mu, {where} the range): "
+          f"m_C = {w['m_C']:.1f} kg (delta_TP = {w['delta_TP']:+.3f}), c_C0 = {w['c_C0']:.0f} N/m, "
           f"d_C0 = {w['d_C0']:.0f} N s/m")

@@ -38,14 +38,14 @@ def _section(cls):
 
 @dataclass
 class Masses:
-    m_W: float = _p(19.0, "kg", lo=0, lo_open=True, doc="wheel and arm mass, lumped at the wheel")
-    gravity: float = _p(9.81, "m/s^2", "standard", lo=0, lo_open=True)
+    m_W: float = _p(19.0, "kg", lo=0, hi=1e4, lo_open=True, doc="wheel and arm mass, lumped at the wheel")
+    gravity: float = _p(9.81, "m/s^2", "standard", lo=0, hi=1e3, lo_open=True)
 
 
 @dataclass
 class Payload:
-    m_min: float = _p(45.0, "kg", lo=0, lo_open=True, doc="chassis mass, empty")
-    m_max: float = _p(125.0, "kg", lo=0, lo_open=True, doc="chassis mass with driver")
+    m_min: float = _p(45.0, "kg", lo=0, hi=1e4, lo_open=True, doc="chassis mass, empty")
+    m_max: float = _p(125.0, "kg", lo=0, hi=1e4, lo_open=True, doc="chassis mass with driver")
 
 
 @dataclass
@@ -61,14 +61,14 @@ class Geometry:
 
 @dataclass
 class Tyre:
-    c_W: float = _p(90000.0, "N/m", lo=0, lo_open=True)
+    c_W: float = _p(90000.0, "N/m", lo=0, hi=1e9, lo_open=True)
     d_W: float = _p(400.0, "N s/m", lo=0)
     lift_off: bool = field(default=True, metadata=dict(unit="", source="model: a tyre cannot pull", doc=""))
 
 
 @dataclass
 class Spring:
-    c: float = _p(32200.0, "N/m", lo=0, lo_open=True, doc="linear rate, used when no table is given")
+    c: float = _p(32200.0, "N/m", lo=0, hi=1e9, lo_open=True, doc="linear rate, used when no table is given")
     table_compression: list = _p([], "m", "optional measured characteristic", doc="compression points")
     table_force: list = _p([], "N", "optional measured characteristic", doc="force at each compression")
     calib_m_C: float = _p(45.0, "kg", "paper: measured trim", lo=0, lo_open=True)
@@ -79,7 +79,7 @@ class Spring:
 
 @dataclass
 class Damper:
-    d: float = _p(1000.0, "N s/m", lo=0, doc="linear rate, used when no table is given")
+    d: float = _p(1000.0, "N s/m", lo=0, hi=1e9, doc="linear rate, used when no table is given")
     table_velocity: list = _p([], "m/s", "optional measured characteristic", doc="extension-rate points")
     table_force: list = _p([], "N", "optional measured characteristic", doc="resisting force at each rate")
 
@@ -104,7 +104,7 @@ class Friction:
 class Actuator:
     T: float = _p(0.02, "s", lo=0, doc="second-order lag time constant T_Act (0: ideal)")
     d: float = _p(1.0, "", lo=0, lo_open=True, doc="damping d_Act")
-    tau: float = _p(0.002, "s", lo=0, doc="transport delay tau_Act")
+    tau: float = _p(0.002, "s", lo=0, hi=1.0, doc="transport delay tau_Act")
     force_max: float = _p(2500.0, "N", "estimate: linear-motor peak force not printed", lo=0, lo_open=True)
     rate_max: float = _p(2.5e5, "N/s", "estimate: about 0.01 s from zero to full force", lo=0, lo_open=True)
 
@@ -113,7 +113,7 @@ class Actuator:
 class Sensor:
     T: float = _p(0.0, "s", "estimate", lo=0, doc="second-order lag time constant (0: none)")
     d: float = _p(0.7, "", "estimate", lo=0, lo_open=True, doc="damping ratio")
-    tau: float = _p(0.0, "s", "estimate", lo=0, doc="transport delay")
+    tau: float = _p(0.0, "s", "estimate", lo=0, hi=1.0, doc="transport delay")
     noise_std: float = _p(0.0, "signal unit", "estimate", lo=0, doc="white noise per sample (std)")
     quantum: float = _p(0.0, "signal unit", "estimate", lo=0, doc="quantisation step (0: none)")
 
@@ -167,6 +167,9 @@ class Params:
     def from_toml(cls, path) -> "Params":
         path = Path(path)
         data = load_toml(path, "parameter file", ParamsError)
+        if not data:  # an empty file would silently be the paper's rig
+            raise ParamsError(f"{path}: the parameter file is empty; leave out --rig for the paper's rig, or "
+                              "write the fields to change (e.g. [payload] m_max = 150)")
         p = cls.from_dict(data, where=str(path))
         p.source = str(path)
         return p
@@ -316,6 +319,8 @@ def load_toml(path: Path, what: str, error: type) -> dict:
         raise error(f"{path}: cannot read the {what} ({e})") from None
     except tomllib.TOMLDecodeError as e:
         raise error(f"{path}: malformed TOML: {e}") from None
+    except RecursionError:
+        raise error(f"{path}: malformed TOML: arrays or tables nested too deeply") from None
 
 
 def _sections(obj):
@@ -350,10 +355,18 @@ def _coerce(value, current, name: str, where: str, unit: str):
     if isinstance(current, list):
         if not isinstance(value, list) or not all(_is_number(v) for v in value):
             raise ParamsError(f"{where}: {name} must be a list of numbers [{unit}], got {value!r}")
-        return [float(v) for v in value]
+        return [_float(v, name, where, unit) for v in value]
     if not _is_number(value):
         raise ParamsError(f"{where}: {name} = {value!r} must be a number [{unit}]")
-    return float(value)
+    return _float(value, name, where, unit)
+
+
+def _float(value, name, where, unit) -> float:
+    try:
+        return float(value)
+    except OverflowError:  # a 400-digit integer
+        raise ParamsError(f"{where}: {name} = {str(value)[:12]}... ({len(str(value))} digits) is too large "
+                          f"for a number [{unit}]") from None
 
 
 def _is_number(v) -> bool:
@@ -387,7 +400,7 @@ def _range_text(m) -> str:
     lo, hi = m.get("lo"), m.get("hi")
     left = "(" if m.get("lo_open") else "["
     right = ")" if m.get("hi_open") or hi is None else "]"
-    return f"{left}{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}{right}"
+    return f"{left}{'-inf' if lo is None else lo}, {'inf' if hi is None else f'{hi:g}'}{right}"
 
 
 def _check_table(where, section, xs, fs, xname, strict=False):

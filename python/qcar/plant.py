@@ -8,7 +8,6 @@ from __future__ import annotations
 import math
 import numbers
 import os
-import sys
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -16,6 +15,7 @@ import numpy as np
 from qcar import _core
 from qcar.controllers import Controller, Passive, parse_controller_spec
 from qcar.params import Params, ParamsError
+from qcar.progress import hook
 from qcar.roads import Road
 
 __all__ = ["Plant", "simulate", "simulate_batch", "SimResult", "BatchResult", "SOLVERS"]
@@ -46,16 +46,47 @@ def _check_options(p: Params, Ts, dt, solver, rtol=1e-8, atol=1e-8, seed=0):
             raise ValueError(f"{name} = {tol!r} must be in (0, 1)")
     if not (isinstance(seed, numbers.Integral) and not isinstance(seed, bool) and 0 <= seed < 2 ** 64):
         raise ValueError(f"seed = {seed!r} must be an integer in [0, 2^64)")
-    if solver == "fixed":
-        name, T = fastest_time_constant(p)
-        if dt > RK4_STABILITY * T:
-            raise ValueError(f"dt = {dt} s is too large for the fixed RK4 stepper: the fastest dynamics "
-                             f"({name} = {T:.3g} s) need dt <= {RK4_STABILITY * T:.3g} s (or use solver='cvode')")
 
 
-def fastest_time_constant(p: Params) -> tuple[str, float]:
-    """The shortest time constant of the model [s] and what it belongs to (for the step-size check)."""
+def _check_step(p: Params, m_C: float, dt: float, solver: str) -> None:
+    """The fixed RK4 step must resolve the fastest dynamics at this mass (else a "divergence" would
+    be the stepper's, not the rig's)."""
+    if solver != "fixed":
+        return
+    name, T = fastest_time_constant(p, m_C)
+    if dt > RK4_STABILITY * T:
+        raise ValueError(f"dt = {dt} s is too large for the fixed RK4 stepper: the fastest dynamics "
+                         f"({name} = {T:.3g} s) need dt <= {RK4_STABILITY * T:.3g} s (or use solver='cvode')")
+
+
+# Recorded signals beyond this are refused before anything is allocated (say the limit, not OOM).
+MAX_RECORD_BYTES = 2 ** 30
+
+
+def _check_t_end(t_end, Ts, record_every, n_signals: int = 25) -> None:
+    if not (_is_real(t_end) and math.isfinite(t_end) and t_end > 0):
+        raise ValueError(f"t_end = {t_end!r} s must be a positive, finite number of seconds")
+    if not (isinstance(record_every, numbers.Integral) and not isinstance(record_every, bool) and record_every >= 1):
+        raise ValueError(f"record_every = {record_every!r} must be an integer >= 1")
+    need = n_signals * 8 * (t_end / Ts / record_every + 1)
+    if need > MAX_RECORD_BYTES:
+        longest = MAX_RECORD_BYTES / (n_signals * 8) * Ts * record_every
+        raise ValueError(f"t_end = {t_end:g} s would record {need / 2 ** 30:.3g} GiB of signals; the limit is "
+                         f"{MAX_RECORD_BYTES / 2 ** 30:g} GiB, i.e. t_end <= {longest:.0f} s at Ts = {Ts:g} s "
+                         f"(record_every = {record_every})")
+
+
+def fastest_time_constant(p: Params, m_C: float | None = None) -> tuple[str, float]:
+    """The shortest time constant of the model [s] and what it belongs to (for the step-size check).
+    With ``m_C`` the mechanical modes of the rig linearised at that mass count too (a very stiff
+    spring or strong damper makes the strut faster than the tyre)."""
     candidates = [("tyre (sqrt(m_W / c_W))", math.sqrt(p.masses.m_W / p.tyre.c_W))]
+    if m_C is not None:
+        from qcar.linear import jacobian
+
+        fastest = float(np.max(np.abs(np.linalg.eigvals(jacobian(p, float(m_C)).A))))
+        if fastest > 0:
+            candidates.append((f"the rig's fastest linear mode at {m_C:g} kg (1/|eigenvalue|)", 1.0 / fastest))
     if p.actuator.T > 0:
         candidates.append(("actuator.T", p.actuator.T))
     for name in ("acceleration", "arm_angle", "velocity"):
@@ -102,6 +133,7 @@ class Plant:
                  solver: str = "fixed", seed: int = 0, rtol: float = 1e-8, atol: float = 1e-8):
         _check_options(p, Ts, dt, solver, rtol, atol, seed)
         _check_mass(p, m_C)
+        _check_step(p, m_C, dt, solver)
         self.params, self.m_C, self.Ts, self.dt, self.solver = p, float(m_C), float(Ts), float(dt), solver
         self.road = road
         self._loop = _core.PlantLoop(p.to_core(), float(m_C), _core_road(road, None), float(Ts), float(dt), solver,
@@ -120,6 +152,8 @@ class Plant:
         return np.asarray(self._loop.sensors())
 
     def tick(self, F_cmd: float) -> None:
+        if not (_is_real(F_cmd) and math.isfinite(F_cmd)):
+            raise ValueError(f"F_cmd = {F_cmd!r} N must be a finite number")
         self._loop.tick(float(F_cmd))
 
     @property
@@ -191,12 +225,20 @@ class SimResult:
                 "rms_tyre": s["rms_tyre"], "max_abs_F_act": s["max_abs_F_act"], "stable": self.stable,
                 "ended": s["ended"]}
 
-    def to_csv(self, path) -> None:
+    def to_csv(self, path, option: str = "--signals") -> None:
+        from qcar.outfiles import atomic_path
+
         names = list(self.signals)
         data = np.column_stack([self.signals[n] for n in names])
-        tmp = f"{path}.tmp"
-        np.savetxt(tmp, data, delimiter=",", header=",".join(names), comments="", fmt="%.10g")
-        os.replace(tmp, path)
+        with atomic_path(path, option) as tmp:
+            np.savetxt(tmp, data, delimiter=",", header=",".join(names), comments="", fmt="%.10g")
+
+    def to_parquet(self, path, option: str = "--signals") -> None:
+        """All signals as one Parquet table (pyarrow; the ``data`` extra)."""
+        from qcar.outfiles import write_parquet
+
+        write_parquet(self.signals, path, option, metadata=dict(m_C=self.m_C, controller=self.controller,
+                                                                 road=self.road, **self.summary))
 
 
 def simulate(p: Params, m_C: float, road: Road | None = None, controller: Controller | str | None = None,
@@ -212,6 +254,8 @@ def simulate(p: Params, m_C: float, road: Road | None = None, controller: Contro
     """
     _check_options(p, Ts, dt, solver, rtol, atol, seed)
     _check_mass(p, m_C)
+    _check_t_end(t_end, Ts, record_every)
+    _check_step(p, m_C, dt, solver)
     ctrl = parse_controller_spec(controller if controller is not None else Passive())
     core_params = p.to_core()
     trim = _core.equilibrium(core_params, float(m_C))
@@ -246,27 +290,34 @@ class BatchResult:
     def __getitem__(self, name):
         return self.columns[name]
 
-    def rows(self):
+    def rows(self) -> list[dict]:
+        """One dict per case with plain Python values (bool, float, str): ready for json.dumps."""
         names = list(self.columns)
-        return [dict(zip(names, vals)) for vals in zip(*(self.columns[n] for n in names))]
+        return [dict(zip(names, vals)) for vals in zip(*(self.columns[n].tolist() for n in names))]
 
-    def to_csv(self, path) -> None:
-        names = list(self.columns)
-        tmp = f"{path}.tmp"
-        with open(tmp, "w", encoding="utf-8") as fh:
-            fh.write(",".join(names) + "\n")
-            for row in self.rows():
-                fh.write(",".join(str(row[n]) for n in names) + "\n")
-        os.replace(tmp, path)
+    def to_csv(self, path, option: str = "--out") -> None:
+        """The table as RFC 4180 CSV (fields with commas or quotes are quoted), written atomically."""
+        import csv
 
+        from qcar.outfiles import atomic_write
 
-def _progress_printer(label: str):
-    def show(done, total):
-        sys.stderr.write(f"\r{label}: {done}/{total} cases")
-        if done == total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
-    return show
+        with atomic_write(path, option) as fh:
+            w = csv.DictWriter(fh, fieldnames=list(self.columns))
+            w.writeheader()
+            w.writerows(self.rows())
+
+    def to_pandas(self):
+        """The table as a pandas DataFrame (needs the ``data`` extra: pip install qcar[data])."""
+        try:
+            import pandas as pd
+        except ImportError:
+            raise ImportError("BatchResult.to_pandas needs pandas: pip install 'qcar[data]'") from None
+        return pd.DataFrame({n: np.asarray(v) for n, v in self.columns.items()})
+
+    def to_parquet(self, path, option: str = "--out") -> None:
+        from qcar.outfiles import write_parquet
+
+        write_parquet(self.columns, path, option)
 
 
 def simulate_batch(p: Params, masses, controllers, roads, t_end: float, Ts: float = 1e-3, dt: float = 1e-4,
@@ -274,13 +325,20 @@ def simulate_batch(p: Params, masses, controllers, roads, t_end: float, Ts: floa
                    progress=None, rtol: float = 1e-8, atol: float = 1e-8, settle: float = 2.0) -> BatchResult:
     """Runs every (mass, controller, road) combination in parallel C++ threads.
 
-    ``progress``: None (silent), True (a line on stderr) or a callable(done, total). Each row has the
+    ``progress``: None or False (silent), True (a progress bar on stderr when it is a terminal) or
+    a callable(done, total). Each row has the
     summary metrics, ``stable`` (as SimResult.stable) and how the run ended (``ended``, ``reason``).
     """
     _check_options(p, Ts, dt, solver, rtol, atol, seed)
     masses = [float(m) for m in np.atleast_1d(masses)]
+    if not (_is_real(t_end) and math.isfinite(t_end) and t_end > 0):
+        raise ValueError(f"t_end = {t_end!r} s must be a positive, finite number of seconds")
+    if threads is not None and not (isinstance(threads, numbers.Integral) and not isinstance(threads, bool)
+                                    and 1 <= threads <= 1024):
+        raise ValueError(f"threads = {threads!r} must be an integer in [1, 1024] (None: all cores)")
     for m in masses:
         _check_mass(p, m)
+        _check_step(p, m, dt, solver)
     ctrls = [parse_controller_spec(c) for c in controllers]
     roads = list(roads)
     if not masses or not ctrls or not roads:
@@ -304,8 +362,7 @@ def simulate_batch(p: Params, masses, controllers, roads, t_end: float, Ts: floa
                 cases_r.append(ri)
                 cases_c.append(idx)
                 labels.append((c.spec, r.name))
-    if progress is True:
-        progress = _progress_printer("simulate_batch")
+    progress = hook(progress, "simulate_batch")
     n_threads = threads or os.cpu_count() or 1
     out = _core.simulate_batch(core_params, cases_m, cases_r, cases_c, core_roads, core_ctrls, float(t_end), float(Ts),
                                float(dt), solver, rtol, atol, int(seed), int(n_threads), 1 if keep_signals else 0,

@@ -1,7 +1,6 @@
 """Figures and text reports (matplotlib, no screen needed)."""
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import matplotlib
@@ -10,18 +9,15 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 
-def _save(fig, path) -> None:
-    """Writes the figure atomically (no half-written PNG on error)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
+def _save(fig, path, option: str = "--plot") -> None:
+    """Writes the figure atomically (no half-written PNG on error; the directory must exist)."""
+    from qcar.outfiles import atomic_path
+
     try:
-        fig.savefig(tmp, dpi=130, bbox_inches="tight")
-        os.replace(tmp, path)
+        with atomic_path(path, option) as tmp:
+            fig.savefig(tmp, dpi=130, bbox_inches="tight", format=Path(path).suffix.lstrip(".") or "png")
     finally:
         plt.close(fig)
-        if tmp.exists():
-            tmp.unlink()
 
 
 def plot_passive_vs_active(passive, active, path, title="", signal="z_C") -> None:
@@ -51,22 +47,27 @@ def metrics_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def plot_mu_bounds(omega, upper, lower, path, title="") -> None:
-    """Paper Fig. 9 style: mu upper and lower bounds over frequency (log axis, Hz), the
-    robust-stability limit mu = 1 dashed.  omega in rad/s."""
+def plot_mu_bounds(curves, path, title="") -> None:
+    """Paper Fig. 9 style: mu upper and lower bounds over frequency [rad/s, as the command prints],
+    one colour per analysis, the robust-stability limit mu = 1 dashed.  ``curves``: a list of
+    (label, omega [rad/s], upper, lower); a lower bound computed only near the peaks is drawn
+    as a dashed line through its points (NaN elsewhere)."""
     import numpy as np
 
-    f = np.asarray(omega, float) / (2 * np.pi)
-    lo = np.asarray(lower, float)
-    fig, ax = plt.subplots(figsize=(7, 3.6))
-    ax.semilogx(f[f > 0], np.asarray(upper, float)[f > 0], "-", label="mu upper bound")
-    ok = np.isfinite(lo) & (f > 0)
-    ax.semilogx(f[ok], lo[ok], "o", ms=4, label="mu lower bound (at the peaks)")
-    ax.axhline(1.0, color="k", ls="--", lw=0.8)
-    ax.set_xlabel("frequency [Hz]")
+    fig, ax = plt.subplots(figsize=(7, 3.8))
+    for label, omega, upper, lower in curves:
+        w = np.asarray(omega, float)
+        up, lo = np.asarray(upper, float), np.asarray(lower, float)
+        ok = w > 0
+        (line,) = ax.semilogx(w[ok], up[ok], "-", lw=1.4, label=f"{label}: upper bound")
+        has = ok & np.isfinite(lo)
+        ax.semilogx(w[has], lo[has], "--", marker=".", ms=5, color=line.get_color(), lw=1.0,
+                    label=f"{label}: lower bound")
+    ax.axhline(1.0, color="k", ls=":", lw=0.9)
+    ax.set_xlabel("frequency omega [rad/s]")
     ax.set_ylabel("mu")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
+    ax.legend(fontsize=8)
     ax.set_title(title)
     _save(fig, path)
 

@@ -90,10 +90,19 @@ def _seed(value) -> int:
     return s
 
 
+# A road longer than this is refused before it is allocated (the FFT of a random profile needs a few
+# times its 8 bytes per sample): 2e7 samples are 5.5 h at the 1 ms default step.
+MAX_SAMPLES = 20_000_000
+
+
 def _n_samples(duration: float, dt: float) -> int:
     """Samples so that the grid covers at least ``duration`` (a road never ends early)."""
     # The small slack keeps duration/dt = 10000.000000001 (rounding noise) from adding a sample.
-    return max(2, math.ceil(duration / dt - 1e-9) + 1)
+    n = duration / dt - 1e-9
+    if n > MAX_SAMPLES:
+        raise RoadError(f"duration = {duration:g} s at dt = {dt:g} s would need {n:.3g} road samples; the limit "
+                        f"is {MAX_SAMPLES:g} (duration <= {MAX_SAMPLES * dt:g} s)")
+    return max(2, math.ceil(n) + 1)
 
 
 # --------------------------------------------------------------------------- the road
@@ -259,7 +268,11 @@ def iso8608(road_class: str, speed: float, duration: float, seed: int = 0, dt: f
         raise RoadError(f"empty ISO 8608 band: n_min = {n_min:g} cycles/m must be below "
                         f"min(n_max = {n_max:g}, Nyquist 1/(2*speed*dt) = {0.5 / dx:g}) cycles/m")
     n = _n_samples(duration, dt)
-    m = next_fast_len(max(n, math.ceil(4.0 / (n_min * dx))), real=True)
+    m = max(n, math.ceil(4.0 / (n_min * dx)))
+    if m > MAX_SAMPLES:
+        raise RoadError(f"n_min = {n_min:g} cycles/m at speed = {speed:g} m/s needs an FFT of {m:.3g} samples; "
+                        f"the limit is {MAX_SAMPLES:g} (raise n_min, speed or dt)")
+    m = next_fast_len(m, real=True)
     dn = 1.0 / (m * dx)                               # bin spacing [cycles/m]
     var = _bin_variances(n_min, n_hi, _GD_A * 4.0 ** k, dn, m)
     phase = np.random.default_rng(seed).uniform(0.0, 2.0 * np.pi, var.size)
@@ -418,6 +431,9 @@ def _resample(path: Path, t: np.ndarray, z: np.ndarray, dt: float | None) -> Roa
         # road from a 30 m file then lasts exactly 30 m / speed instead of stopping a step short.
         dt = span / max(1, round(span / float(np.median(np.diff(t)))))
     # Grid stays inside the data (no extrapolation); slack absorbs rounding of span/dt.
+    if span / dt > MAX_SAMPLES:
+        raise RoadError(f"{path}: {span:g} s resampled at dt = {dt:g} s would need {span / dt:.3g} samples; "
+                        f"the limit is {MAX_SAMPLES:g}")
     n = math.floor(span / dt + 1e-9) + 1
     if n < 2:
         raise RoadError(f"{path}: dt = {dt:g} s is longer than the profile ({span:g} s)")
