@@ -47,6 +47,9 @@ if(QCAR_BUILD_PYTHON)
   target_link_libraries(_core PRIVATE qcar_core)
   if(SKBUILD)
     install(TARGETS _core DESTINATION qcar)
+    # The rig as data (qcar.dbc for qcar hil, testrig.toml, examples) inside the wheel: a user
+    # installs the wheel, not the checkout (qcar.rigdata finds either).
+    install(DIRECTORY rig/ DESTINATION qcar/rig)
   endif()
 endif()
 

@@ -286,3 +286,92 @@ def test_user_checks_a_simulation_in_a_script(capsys):
     assert code == 1 and "not settled" in out
     code, _, _ = run(capsys, "simulate", "--road", "bump:0.01:0.5", "--duration", "1", "--check")
     assert code == 0
+
+
+# ---- what to build: qcar log decode, qcar fig5, mu plots that tell the truth -----------------------
+
+def _write_candump(path, frames):
+    """A real candump -L log written by python-can's writer: frames = [(t, id, data bytes)]."""
+    import can
+
+    with can.CanutilsLogWriter(str(path), channel="can0") as w:
+        for t, fid, data in frames:
+            w.on_message_received(can.Message(timestamp=t, arbitration_id=fid, data=data, is_extended_id=False))
+
+
+def test_user_decodes_a_bus_log_to_parquet(capsys, tmp_path):
+    """Values encoded with cantools into a python-can candump log come back from the Parquet
+    table at their times (canSignalTimetable's shape: a row per frame, Message.Signal columns)."""
+    import cantools
+    import pandas as pd
+
+    from qcar.rigdata import rig_file
+
+    db = cantools.database.load_file(str(rig_file("qcar.dbc")))
+    drive = db.get_message_by_name("Drive_TPDO1")
+    sent = [(0.001 * k, dict(Statusword=0x27, ActualForce=12.5 * k - 300.0, FaultCode=0)) for k in range(50)]
+    frames = [(t, drive.frame_id, drive.encode(v)) for t, v in sent]
+    frames.insert(10, (0.0105, 0x7FF, b"\x01"))               # not in the DBC: counted, skipped
+    frames.insert(20, (0.0205, drive.frame_id, b"\x01\x02"))  # too short: counted, skipped
+    log = tmp_path / "bus.log"
+    _write_candump(log, frames)
+    out = tmp_path / "signals.parquet"
+    code, stdout, err = run(capsys, "log", "decode", log, "--dbc", rig_file("qcar.dbc"), "--out", out)
+    assert code == 0, err
+    assert "50 of 52 frames decoded (1 not in the DBC, 1 undecodable)" in stdout
+    df = pd.read_parquet(out)
+    assert list(df["message"].unique()) == ["Drive_TPDO1"]
+    np.testing.assert_allclose(df["t"], [t for t, _ in sent], atol=1e-6)
+    np.testing.assert_allclose(df["Drive_TPDO1.ActualForce"], [v["ActualForce"] for _, v in sent], atol=1e-3)
+    # bad input: one line, exit 2, nothing written
+    for argv, words in (([tmp_path / "none.log"], "no such bus log"),
+                        ([log, "--dbc", tmp_path / "none.dbc"], "no such CAN database")):
+        code, _, err = run(capsys, "log", "decode", *argv, "--out", tmp_path / "x.parquet")
+        one_line_error(code, err, words)
+    assert not (tmp_path / "x.parquet").exists()
+
+
+def test_user_draws_fig5_with_units_and_a_mass_axis(capsys, tmp_path):
+    out = tmp_path / "fig5.png"
+    code, stdout, err = run(capsys, "fig5", "--out", out)
+    assert code == 0, err
+    assert "d(z_C_dot)/dt per z_C [1/s^2]" in stdout and out.stat().st_size > 10000
+    # independent truth: the entry is -c_eff/m_C of the linearisation at each mass; the fit at the
+    # five trim points reproduces the Jacobian there
+    from qcar import uncertainty as U
+    from qcar.linear import jacobian
+
+    p = qcar.Params.testrig()
+    spec = U.UncertaintySpec()
+    data = U.trim_data(p, spec, [45.0, 85.0, 125.0], ("z_C_ddot", "phi"), ("z_R", "z_R_dot", "F_act"))
+    for m, a in zip(data.masses, data.alpha[:, 1, 0]):
+        assert a == pytest.approx(jacobian(p, m).A[1, 0], rel=1e-12)
+    code, _, err = run(capsys, "fig5", "--out", tmp_path / "y.png", "--entry", "99")
+    one_line_error(code, err, "--entry")
+
+
+def test_user_overlays_two_gains_in_the_mu_plot(tmp_path):
+    """The overlay draws one upper and one lower line per gain, over rad/s, the lower bound as a line
+    through the frequencies where it was computed."""
+    import matplotlib.pyplot as plt
+
+    from qcar import report
+
+    w = np.geomspace(1, 3000, 50)
+    lo = np.full(50, np.nan)
+    lo[20:25] = 0.5
+    captured = {}
+    orig = report._save
+    report._save = lambda fig, path, option="--plot": captured.setdefault("fig", fig)
+    try:
+        report.plot_mu_bounds([("R = -3000", w, 0.6 + 0 * w, lo), ("R = -7000", w, 1.2 + 0 * w, lo)],
+                              tmp_path / "mu.png")
+    finally:
+        report._save = orig
+    ax = captured["fig"].axes[0]
+    labels = [ln.get_label() for ln in ax.get_lines()]
+    assert labels[:4] == ["R = -3000: upper bound", "R = -3000: lower bound", "R = -7000: upper bound",
+                          "R = -7000: lower bound"]
+    assert ax.get_xlabel() == "frequency omega [rad/s]"
+    assert len(ax.get_lines()[1].get_xdata()) == 5
+    plt.close(captured["fig"])

@@ -370,7 +370,54 @@ def build_parser() -> argparse.ArgumentParser:
     mu = sub.add_parser("mu", help="mu robust-stability analysis of F_act = R z_C_dot over a payload range")
     mu_cli.add_arguments(mu)
     mu.set_defaults(func=mu_cli.run)
+    _add_fig5_and_log(sub)
     return parser
+
+
+def _add_fig5_and_log(sub) -> None:
+    from qcar import logdecode
+
+    f = sub.add_parser("fig5", help="the paper's Fig. 5: one system-matrix entry's rational fit over the payload")
+    f.add_argument("--out", required=True, metavar="PNG", help="figure to write")
+    f.add_argument("--entry", default="21", metavar="IK", help="row and column of S = [[A, B], [C, D]] (21: a21)")
+    f.add_argument("--kind", choices=("alpha", "beta_c", "beta_d"), default="alpha",
+                   help="alpha (the trim-point part) or the spring/damper parts (alpha)")
+    f.add_argument("--order", type=int, default=2, help="rational fit order, 0..2 (2)")
+    f.add_argument("--points", type=int, default=5, help="trim points fitted, 3..50 (5, as the paper)")
+    f.add_argument("--mass", default=None, metavar="LO:HI", help="payload range [kg] (the rig's)")
+    f.add_argument("--rig", metavar="TOML", help="rig parameter file (default: the paper's rig)")
+    f.set_defaults(func=cmd_fig5)
+
+    log = sub.add_parser("log", help="bus logs: decode a candump/ASC/BLF log into a signal table")
+    verbs = log.add_subparsers(dest="log_command", metavar="VERB", required=True)
+    dec = verbs.add_parser("decode", allow_abbrev=False,
+                           help="decode with the DBC (cantools) into Parquet or CSV (as canSignalTimetable)")
+    logdecode.add_arguments(dec)
+    dec.set_defaults(func=logdecode.run)
+
+
+def cmd_fig5(args) -> int:
+    from qcar import fig5, uncertainty as U
+    from qcar.linear import INPUTS
+    from qcar.mu_cli import parse_range
+    from qcar.outfiles import check_output
+
+    check_output(args.out, "--out")
+    if not 0 <= args.order <= 2:
+        raise CliError(f"--order {args.order}: must be 0, 1 or 2")
+    if not 3 <= args.points <= 50 or args.points < 2 * args.order + 1:
+        raise CliError(f"--points {args.points}: need 3..50 trim points and at least 2 order + 1 = "
+                       f"{2 * args.order + 1} to fit order {args.order}")
+    p = _load_rig(args.rig)
+    outputs = ("z_C_ddot", "phi")
+    entry = fig5.parse_entry(args.entry, 4 + len(outputs), 4 + len(INPUTS))
+    spec = U.UncertaintySpec(m_range=parse_range(args.mass, p), eta_c=0.4, eta_d=0.4)  # beta: the paper's 40 %
+    err = fig5.plot_fit(p, spec, args.out, entry=entry, kind=args.kind, order=args.order, n_points=args.points,
+                        outputs=outputs)
+    print(f"qcar fig5: {args.kind} ({entry[0] + 1},{entry[1] + 1}) = {err['name']} [{err['unit']}] over m_C in "
+          f"[{spec.m_range[0]:g}, {spec.m_range[1]:g}] kg: order {args.order} fit to {args.points} trim points, "
+          f"max error {100 * err['max_rel']:.2f} %; wrote {args.out}")
+    return 0
 
 
 def _missing(what, why) -> int:

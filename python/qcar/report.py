@@ -72,16 +72,20 @@ def plot_mu_bounds(curves, path, title="") -> None:
     _save(fig, path)
 
 
-def plot_trim_fit(delta_pts, y_pts, delta_dense, y_dense, y_fit, path, title="", ylabel="") -> None:
+def plot_trim_fit(delta_pts, y_pts, delta_dense, y_dense, y_fit, path, title="", ylabel="", mass_axis=None) -> None:
     """Paper Fig. 5 style: one system-matrix entry over delta_TP: the trim points (x), the
-    rational fit (solid) and the exact linearisation on a dense grid (dotted)."""
-    fig, ax = plt.subplots(figsize=(6, 3.6))
+    rational fit (solid) and the exact linearisation on a dense grid (dotted).  ``mass_axis``:
+    (delta -> kg, kg -> delta) for a top axis in chassis mass."""
+    fig, ax = plt.subplots(figsize=(6.5, 3.9))
     ax.plot(delta_dense, y_fit, "-", label="rational fit")
     ax.plot(delta_dense, y_dense, ":", label="direct linearisation")
     ax.plot(delta_pts, y_pts, "x", ms=8, mew=2, label="trim points (fitted)")
-    ax.set_xlabel("delta_TP")
+    ax.set_xlabel("delta_TP (trim-point variable, eq. 18) [-]")
     ax.set_ylabel(ylabel)
+    if mass_axis is not None:
+        top = ax.secondary_xaxis("top", functions=mass_axis)
+        top.set_xlabel("chassis mass m_C [kg]")
     ax.grid(True, alpha=0.3)
     ax.legend()
-    ax.set_title(title)
+    ax.set_title(title, fontsize=9)
     _save(fig, path)

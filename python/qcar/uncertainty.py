@@ -748,16 +748,7 @@ def gridded_analysis(p: Params, spec: UncertaintySpec, R, masses, omega=None, Ts
 
 def plot_fit(p: Params, spec: UncertaintySpec, path, entry=(1, 0), kind: str = "alpha", order: int = 2,
              n_points: int = 5, outputs=("z_C_ddot", "phi"), inputs=tuple(INPUTS)) -> dict:
-    """Fig. 5: the fit of one entry (row, col of S = [[A, B], [C, D]]; default a21) over
-    delta_TP, with the fit error.  Returns that entry's fit-error row."""
-    from qcar.report import plot_trim_fit
+    """Fig. 5 of one entry (row, col of S = [[A, B], [C, D]]; default a21): see qcar.fig5."""
+    from qcar.fig5 import plot_fit as draw
 
-    data = trim_data(p, spec, _default_masses(spec, n_points), outputs, inputs)
-    dense = trim_data(p, spec, _default_masses(spec, 201), outputs, inputs)
-    fit = fit_entries(data, order)[(kind, *entry)]
-    i, k = entry
-    err = fit_report({(kind, i, k): fit}, dense)[0]
-    plot_trim_fit(data.delta, getattr(data, kind)[:, i, k], dense.delta, getattr(dense, kind)[:, i, k],
-                  fit(dense.delta), path, title=f"{kind}[{i + 1}{k + 1}] (order {order}, {n_points} points): "
-                  f"max error {100 * err['max_rel']:.2f} %", ylabel=f"{kind} entry ({i + 1},{k + 1})")
-    return err
+    return draw(p, spec, path, entry, kind, order, n_points, outputs, inputs)

@@ -43,8 +43,10 @@ _PROTECTED = {"Drive_RPDO1": "CommandCRC", "Sensor_TPDO2": "SensorCRC"}
 
 
 def default_dbc_path() -> Path:
-    """rig/qcar.dbc of the source tree this package lives in."""
-    return Path(__file__).resolve().parents[3] / "rig" / "qcar.dbc"
+    """rig/qcar.dbc: the wheel's packaged copy, or the source tree's (qcar.rigdata)."""
+    from qcar.rigdata import rig_file
+
+    return rig_file("qcar.dbc")
 
 
 class FrameError(ValueError):

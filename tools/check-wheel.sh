@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# CI step: what a user gets from `pip wheel .`. Builds the wheel (compiles the C++ core, a couple
+# of minutes), installs it into a fresh venv away from the checkout, and runs `qcar demo --skip-hil`
+# and `qcar hil` from there: the wheel must carry everything (the C++ module, rig/qcar.dbc, ...).
+set -euo pipefail
+repo="$(cd "$(dirname "$0")/.." && pwd)"
+py="${PYTHON:-$repo/.venv/bin/python}"
+work="$(mktemp -d)"
+trap 'rm -rf "$work"' EXIT
+
+echo "check-wheel: building the wheel (C++ compile) in $work"
+"$py" -m pip wheel -q --no-deps --no-build-isolation -C build-dir="$work/build" -w "$work/wheels" "$repo"
+wheel="$(ls "$work"/wheels/qcar-*.whl)"
+"$py" -m zipfile -l "$wheel" | grep -q "qcar/rig/qcar.dbc" || { echo "check-wheel: $wheel lacks qcar/rig/qcar.dbc"; exit 1; }
+
+"$py" -m venv "$work/venv"
+"$work/venv/bin/python" -m pip install -q "$wheel"
+cd "$work"   # not the checkout: nothing may come from the source tree
+qcar="$work/venv/bin/qcar"
+"$qcar" --version
+"$qcar" demo --out "$work/demo" --skip-hil --duration 2
+test -s "$work/demo/fig8_bump.png"
+"$qcar" hil --controller velocity:-3000 --no-gate --log-dir "$work/hil" --duration 1 --quiet
+test -s "$work/hil/bus.log" && test -s "$work/hil/summary.json"
+echo "check-wheel: the wheel works from a fresh venv (demo --skip-hil, hil)"
