@@ -76,7 +76,7 @@ def test_unknown_option_is_an_argparse_error(tmp_path):
 
 
 def test_demo_writes_figures(capsys, tmp_path):
-    code, out, _ = run(capsys, "demo", "--out", str(tmp_path / "out"), "--duration", "2", "--skip-hil")
+    code, out, _ = run(capsys, "demo", "--out", str(tmp_path / "out"), "--duration", "2", "--skip-mu")
     assert code == 0
     assert "iso8608:C  passive" in out and "bump       R = -3000" in out
     assert (tmp_path / "out" / "fig8_iso8608_C.png").stat().st_size > 10_000

@@ -32,6 +32,11 @@ def test_json_fields_and_verdict(run_7000):
     assert o["lfr_size"] == sum(o["lfr_blocks"].values()) and o["lfr_blocks"]["Delta_act"] == 1
     assert 2 * 3.14159 * 1 < o["critical_frequency"] < 2 * 3.14159 * 20  # a few Hz: the body mode
     assert png.exists() and png.stat().st_size > 1000
+    # issue 13: --json carries the frequency grid and both bounds, so the figure can be re-plotted
+    w, up, lo = o["frequency_rad_s"], o["mu_upper"], o["mu_lower"]
+    assert len(w) == len(up) == len(lo) == o["n_frequencies"] and w == sorted(w)
+    assert max(up) == pytest.approx(o["mu_upper_peak"])
+    assert all(u >= v for u, v in zip(up, lo) if v is not None) and any(v is not None for v in lo)
 
 
 @pytest.mark.parametrize("argv,needle", [
@@ -62,3 +67,9 @@ def test_nominally_unstable_loop_is_a_completed_analysis(capsys):
     assert main(["mu", "--gain", "30000", "--json"]) == 0
     o = json.loads(capsys.readouterr().out)
     assert o["nominally_stable"] is False and o["robustly_stable"] is False and o["mu_upper_peak"] is None
+
+
+def test_user_checks_mu_in_a_script(capsys):
+    """qcar mu --check exits 1 for "NOT robustly stable" (here: the nominal loop is unstable)."""
+    assert main(["mu", "--gain", "30000", "--check"]) == 1
+    assert "unstable" in capsys.readouterr().out

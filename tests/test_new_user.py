@@ -172,7 +172,7 @@ def test_user_loads_a_hostile_rig_file(capsys, tmp_path, text, words):
 def test_user_demos_into_an_existing_file(capsys, tmp_path):
     target = tmp_path / "taken"
     target.write_text("mine")
-    code, _, err = run(capsys, "demo", "--out", target, "--skip-hil")
+    code, _, err = run(capsys, "demo", "--out", target, "--skip-mu")
     one_line_error(code, err, "not a directory")
     assert target.read_text() == "mine"
 

@@ -11,7 +11,8 @@ trap 'rm -rf "$work"' EXIT
 echo "check-wheel: building the wheel (C++ compile) in $work"
 "$py" -m pip wheel -q --no-deps --no-build-isolation -C build-dir="$work/build" -w "$work/wheels" "$repo"
 wheel="$(ls "$work"/wheels/qcar-*.whl)"
-"$py" -m zipfile -l "$wheel" | grep -q "qcar/rig/qcar.dbc" || { echo "check-wheel: $wheel lacks qcar/rig/qcar.dbc"; exit 1; }
+"$py" -c 'import sys, zipfile; sys.exit("qcar/rig/qcar.dbc" not in zipfile.ZipFile(sys.argv[1]).namelist())' "$wheel" \
+  || { echo "check-wheel: $wheel lacks qcar/rig/qcar.dbc"; exit 1; }
 
 "$py" -m venv "$work/venv"
 "$work/venv/bin/python" -m pip install -q "$wheel"
@@ -19,7 +20,7 @@ cd "$work"   # not the checkout: nothing may come from the source tree
 qcar="$work/venv/bin/qcar"
 "$qcar" --version
 "$qcar" demo --out "$work/demo" --skip-hil --duration 2
-test -s "$work/demo/fig8_bump.png"
+test -s "$work/demo/fig8_bump.png" && test -s "$work/demo/certificate.json"   # --skip-hil keeps the mu step
 "$qcar" hil --controller velocity:-3000 --no-gate --log-dir "$work/hil" --duration 1 --quiet
 test -s "$work/hil/bus.log" && test -s "$work/hil/summary.json"
 echo "check-wheel: the wheel works from a fresh venv (demo --skip-hil, hil)"

@@ -230,7 +230,7 @@ def cmd_demo(args) -> int:
         print(f"  {b['case']} vs passive: chassis displacement {_change(a, b, 'rms_z_C')}, acceleration "
               f"{_change(a, b, 'rms_acc')}, suspension travel {_change(a, b, 'rms_travel')}, "
               f"dynamic tyre load {_change(a, b, 'rms_tyre')}")
-    if args.skip_hil:
+    if args.skip_mu:
         return 0
     return _demo_gate_and_hil(args, p, out, m, R)
 
@@ -244,7 +244,7 @@ def _demo_gate_and_hil(args, p, out: Path, m: float, R: float) -> int:
 
     mu_parser = argparse.ArgumentParser()
     add_analysis_arguments(mu_parser)  # qcar certify's defaults (reduced LFR, paper's input weight)
-    summary, _ = analyse_gain(mu_parser.parse_args(["--freqs", "60"]), p, R, quiet=True)
+    summary, _ = analyse_gain(mu_parser.parse_args(["--freqs", "60"]), p, R)  # a progress bar on a terminal
     cert_path = out / "certificate.json"
     certificate.save(certificate.make_certificate(p, args.rig or "built-in test rig", f"velocity:{R:g}", summary),
                      cert_path)
@@ -252,6 +252,8 @@ def _demo_gate_and_hil(args, p, out: Path, m: float, R: float) -> int:
     print(f"mu analysis (reduced LFR, m_C in [{summary['mass_range'][0]:g}, {summary['mass_range'][1]:g}] kg, "
           f"input uncertainty (s+20)/(s+400)): mu upper peak {mu:.3f}, lower {summary['mu_lower_peak']:.3f} -> "
           f"{'robustly stable' if summary['robustly_stable'] else 'NOT robustly stable'}; wrote {cert_path}")
+    if args.skip_hil:
+        return 0
     parser = argparse.ArgumentParser()
     hil_cli.add_arguments(parser)
     hil_args = ["--controller", f"velocity:{R:g}", "--mass", f"{m:g}", "--road", "iso8608:C", "--duration", "3",
@@ -299,9 +301,16 @@ def cmd_certify(args) -> int:
 
 # ---- entry ------------------------------------------------------------------------------------
 
+class _Parser(argparse.ArgumentParser):
+    """Usage errors as every other bad input: one line naming the problem, exit code 2."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     # No abbreviated options: "--mas" must be an error, not quietly "--mass".
-    parser = argparse.ArgumentParser(prog="qcar", allow_abbrev=False, description="Robust active-suspension control on a nonlinear "
+    parser = _Parser(prog="qcar", allow_abbrev=False, description="Robust active-suspension control on a nonlinear "
                                      "quarter-car test rig: simulate, analyse (mu), run it on a CAN bus.")
     import qcar
 
@@ -343,7 +352,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--rig", metavar="TOML", help="rig parameter file (default: the paper's rig)")
     d.add_argument("--out", default="out", metavar="DIR", help="output directory (out)")
     d.add_argument("--duration", type=float, default=10.0, metavar="S", help="length of the random-road run (10)")
-    d.add_argument("--skip-hil", action="store_true", help="stop after the simulations (no mu analysis, no HIL)")
+    d.add_argument("--skip-hil", action="store_true", help="no HIL run (the simulations and the mu certificate only)")
+    d.add_argument("--skip-mu", action="store_true",
+                   help="stop after the simulations (no mu analysis, hence no HIL: the gate needs the certificate)")
     d.set_defaults(func=cmd_demo)
 
     from qcar import mu_cli
