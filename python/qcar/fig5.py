@@ -26,17 +26,16 @@ def entry_unit(i: int, k: int, outputs, inputs) -> tuple[str, str]:
     rows = [(f"d({s})/dt", _DERIV_UNITS[s]) for s in STATES] + [(o, _OUTPUT_UNITS[o]) for o in outputs]
     cols = [(s, _STATE_UNITS[s]) for s in STATES] + [(u, _INPUT_UNITS[u]) for u in inputs]
     (rn, ru), (cn, cu) = rows[i], cols[k]
-    unit = _SIMPLER.get((ru, cu), f"{ru}/{cu}" if cu != "1" else ru)
+    unit = _SIMPLER.get((ru, cu), f"{ru}/{cu}")
     return f"{rn} per {cn}", unit
 
 
 def parse_entry(text: str, n_rows: int, n_cols: int) -> tuple[int, int]:
     """'21' or '2,1' (1-based row, column of S) -> 0-based (i, k), inside S."""
-    m = re.fullmatch(r"\s*(\d+)\s*,?\s*(\d+)\s*", text or "") if text and "," in text else \
-        re.fullmatch(r"\s*(\d)(\d)\s*", text or "")
+    m = re.fullmatch(r"\s*(\d+)\s*,\s*(\d+)\s*|\s*(\d)(\d)\s*", text or "")
     if not m:
         raise ValueError(f"--entry {text!r}: give the row and column of S = [[A, B], [C, D]], e.g. 21 or 2,1")
-    i, k = int(m.group(1)) - 1, int(m.group(2)) - 1
+    i, k = (int(g) - 1 for g in m.groups() if g is not None)
     if not (0 <= i < n_rows and 0 <= k < n_cols):
         raise ValueError(f"--entry {text!r}: S is {n_rows} x {n_cols} (rows: 4 states' derivatives and the "
                          f"outputs; columns: 4 states and the inputs {', '.join(INPUTS)})")
