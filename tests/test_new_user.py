@@ -336,16 +336,16 @@ def test_user_draws_fig5_with_units_and_a_mass_axis(capsys, tmp_path):
     code, stdout, err = run(capsys, "fig5", "--out", out)
     assert code == 0, err
     assert "d(z_C_dot)/dt per z_C [1/s^2]" in stdout and out.stat().st_size > 10000
-    # independent truth: the entry is -c_eff/m_C of the linearisation at each mass; the fit at the
-    # five trim points reproduces the Jacobian there
+    # physics as the truth: a21 = -cos^2(phi0) c_W / m_s0 vanishes where the trim angle is 90 deg
+    # (docs/uncertain-model.md), so the plotted entry is ~0 at that mass and -130 1/s^2 at 45 kg
+    from scipy.optimize import brentq
+
     from qcar import uncertainty as U
-    from qcar.linear import jacobian
 
     p = qcar.Params.testrig()
-    spec = U.UncertaintySpec()
-    data = U.trim_data(p, spec, [45.0, 85.0, 125.0], ("z_C_ddot", "phi"), ("z_R", "z_R_dot", "F_act"))
-    for m, a in zip(data.masses, data.alpha[:, 1, 0]):
-        assert a == pytest.approx(jacobian(p, m).A[1, 0], rel=1e-12)
+    m90 = brentq(lambda m: qcar.trim(p, m).phi0_deg - 90.0, 45.0, 125.0)
+    a = U.trim_data(p, U.UncertaintySpec(), [45.0, m90], ("z_C_ddot", "phi"), ("z_R", "z_R_dot", "F_act")).alpha
+    assert abs(a[1, 1, 0]) < 1e-6 * abs(a[0, 1, 0]) and a[0, 1, 0] == pytest.approx(-130, rel=0.05)
     code, _, err = run(capsys, "fig5", "--out", tmp_path / "y.png", "--entry", "99")
     one_line_error(code, err, "--entry")
 
