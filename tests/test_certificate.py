@@ -1,6 +1,10 @@
-"""The μ gate: qcar certify writes a certificate; qcar hil enables the drive only with one that
-covers the rig, the controller and the mass, with μ < 1."""
+"""The μ gate, attacked: qcar certify signs a certificate; qcar hil enables the drive only with one
+signed by a trusted key that covers the run exactly and whose proof re-verifies. Every refusal is
+exit 2, one line naming the reason, and no log directory."""
+import copy
 import json
+import os
+import threading
 
 import pytest
 
@@ -10,97 +14,227 @@ from qcar.cli import main
 
 
 @pytest.fixture(scope="module")
-def cert_path(tmp_path_factory):
-    path = tmp_path_factory.mktemp("cert") / "cert.json"
-    code = main(["certify", "--controller", "velocity:-3000", "--mass", "45:125", "--freqs", "30",
-                 "--out", str(path)])
+def keys(tmp_path_factory):
+    d = tmp_path_factory.mktemp("keys")
+    assert main(["keygen", "--out", str(d / "lab")]) == 0
+    assert main(["keygen", "--out", str(d / "other")]) == 0
+    return d
+
+
+@pytest.fixture(scope="module")
+def cert_path(keys):
+    path = keys / "cert.json"
+    code = main(["certify", "--controller", "velocity:-3000", "--freqs", "20", "--key",
+                 str(keys / "lab.key"), "--out", str(path)])
     assert code == 0
     return path
 
 
-def hil(tmp_path, *extra):
+def hil(tmp_path, controller, mass, *extra):
     log = tmp_path / "log"
-    code = main(["hil", "--controller", extra[0], "--mass", extra[1], "--duration", "0.2", "--log-dir", str(log),
-                 "--quiet", *extra[2:]])
+    code = main(["hil", "--controller", controller, "--mass", mass, "--duration", "0.2",
+                 "--log-dir", str(log), "--quiet", *extra])
     return code, log
 
 
-def test_certificate_content(cert_path, rig):
+def gated(keys, cert, *extra):
+    return ["--certificate", str(cert), "--trust", str(keys / "lab.pub"), *extra]
+
+
+def refused(capsys, tmp_path, keys, cert, says, controller="velocity:-3000", mass="60", extra=()):
+    code, log = hil(tmp_path, controller, mass, *gated(keys, cert, *extra))
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert err.startswith("qcar hil: error: ") and says in err, err
+    assert len(err.strip().splitlines()) == 1
+    assert not log.exists()                       # nothing written, the drive never enabled
+
+
+def forge(tmp_path, cert_path, keys, edit, resign=None):
+    """A copy of the certificate with ``edit(cert)`` applied, re-signed with ``resign``."""
     cert = json.loads(cert_path.read_text())
-    assert cert["format"] == certificate.FORMAT
-    assert cert["controller"] == "velocity:-3000"
-    assert cert["mass_range"] == [45.0, 125.0]
-    assert cert["robustly_stable"] is True and cert["mu_upper_peak"] < 1
-    assert cert["rig"]["params_sha256"] == certificate.rig_digest(rig)
+    edit(cert)
+    if resign is not None:
+        cert = certificate.sign(cert["claims"], certificate.load_private_key(keys / resign))
+    path = tmp_path / f"forged{len(list(tmp_path.iterdir()))}.json"
+    path.write_text(json.dumps(cert))
+    return path
 
 
-def test_certified_run_goes_on_the_loop(cert_path, tmp_path):
-    code, log = hil(tmp_path, "velocity:-3000", "60", "--certificate", str(cert_path))
+def test_keygen_writes_a_private_key_only_its_owner_reads_and_never_overwrites(keys, capsys):
+    assert os.stat(keys / "lab.key").st_mode & 0o777 == 0o600
+    assert b"PUBLIC KEY" in (keys / "lab.pub").read_bytes()
+    assert main(["keygen", "--out", str(keys / "lab")]) == 2
+    assert "never overwritten" in capsys.readouterr().err
+
+
+def test_certificate_binds_what_the_analysis_assumed(cert_path, rig):
+    cert = json.loads(cert_path.read_text())
+    c = cert["claims"]
+    assert cert["format"] == certificate.FORMAT and cert["signature"]["alg"] == "ed25519"
+    assert c["controller"] == {"kind": "velocity", "gain": -3000.0, "spec": "velocity:-3000.0"}
+    assert c["loop"] == {"Ts": 1e-3, **certificate.LOOP_DELAY}
+    assert c["uncertainty"]["mass_range"] == [45.0, 125.0]
+    assert c["safety"] == {"watchdog_cycles": 5, "sensor_loss_cycles": 5,
+                           "ramp_rate_N_per_s": rig.actuator.rate_max}
+    assert c["result"]["robustly_stable"] is True and c["result"]["mu_upper_peak"] < 1
+    assert c["rig"]["params_sha256"] == certificate.rig_digest(rig)
+
+
+def test_certified_run_goes_on_the_loop_and_the_summary_says_what_was_verified(cert_path, keys,
+                                                                               tmp_path):
+    code, log = hil(tmp_path, "velocity:-3000", "60", *gated(keys, cert_path))
     assert code == 0
-    gate = json.loads((log / "summary.json").read_text())["gate"]
+    summary = json.loads((log / "summary.json").read_text())
+    gate = summary["gate"]
     assert gate["checked"] and not gate["no_gate"] and "certified" in gate["note"]
+    assert any("re-verified" in line for line in gate["verified"])
+    assert any("Ed25519" in line for line in gate["verified"])
+    # The controller announced the digest, the drive required it and saw it.
+    assert summary["plant"]["gate"]["announced_digest"] == gate["announce"]
+    assert summary["plant"]["gate"]["required_digest"] == gate["announce"]
 
 
-@pytest.mark.parametrize("controller, mass, message", [
-    ("velocity:-5000", "60", "certifies controller 'velocity:-3000', not 'velocity:-5000'"),
-    ("velocity:-3000", "130", "certifies m_C in [45, 125] kg; --mass 130 kg is outside"),
+# Issue 12 item 1: an edited certificate with its digest recomputed passes no more -- there is no
+# digest to recompute, and a signature cannot be made without the private key.
+@pytest.mark.parametrize("edit", [
+    lambda c: c["claims"]["controller"].update(gain=50000.0),
+    lambda c: c["claims"]["result"].update(mu_upper_peak=0.01),
+    lambda c: c["claims"]["uncertainty"].update(mass_range=[1e-3, 1e5]),
+    lambda c: c["claims"].update(created="2030-01-01T00:00:00+00:00"),
 ])
-def test_gate_refuses_what_the_certificate_does_not_cover(cert_path, tmp_path, capsys, controller, mass, message):
-    code, log = hil(tmp_path, controller, mass, "--certificate", str(cert_path))
-    assert code == 2
-    assert message in capsys.readouterr().err
-    assert not log.exists()  # nothing written, the drive never enabled
+def test_an_edited_certificate_fails_the_signature(cert_path, keys, tmp_path, capsys, edit):
+    refused(capsys, tmp_path, keys, forge(tmp_path, cert_path, keys, edit), "is not valid for any "
+            "trusted key")
 
 
-def test_gate_refuses_another_rig(cert_path, tmp_path, capsys, rig):
+def test_a_certificate_signed_by_an_untrusted_key_is_refused(cert_path, keys, tmp_path, capsys):
+    forged = forge(tmp_path, cert_path, keys,
+                   lambda c: c["claims"]["controller"].update(gain=-20000.0), resign="other.key")
+    refused(capsys, tmp_path, keys, forged, "not valid for any trusted key",
+            controller="velocity:-20000")
+
+
+def test_without_a_trusted_key_nothing_is_accepted(cert_path, tmp_path, capsys):
+    code, log = hil(tmp_path, "velocity:-3000", "60", "--certificate", str(cert_path))
+    assert code == 2 and "no trusted key" in capsys.readouterr().err and not log.exists()
+
+
+# Item 1 and 5: type confusion, a recomputed "false" string, sizes -- refused by the schema.
+@pytest.mark.parametrize("edit, says", [
+    (lambda c: c["claims"]["result"].update(robustly_stable="false"), "must be true or false"),
+    (lambda c: c["claims"]["uncertainty"].update(mass_range=[45, 85, 125]), "must be [lo, hi]"),
+    (lambda c: c["claims"]["uncertainty"].update(mass_range=["45", "125"]), "finite number"),
+    (lambda c: c["claims"]["controller"].update(gain="-3000"), "claims.controller.gain"),
+    (lambda c: c["claims"]["loop"].update(Ts=True), "claims.loop.Ts"),
+    (lambda c: c["claims"].update(extra=1), "must have exactly the entries"),
+    (lambda c: c["claims"]["rig"].update(source="x" * 10000), "at most 256 characters"),
+    (lambda c: c.update(format="qcar-mu-certificate/1"), "this qcar reads"),
+])
+def test_schema_violations_are_refused_even_when_signed_by_a_trusted_key(cert_path, keys,
+                                                                         tmp_path, capsys, edit,
+                                                                         says):
+    resign = "lab.key" if says != "this qcar reads" else None
+    try:
+        forged = forge(tmp_path, cert_path, keys, edit, resign=resign)
+    except (TypeError, ValueError):              # not even signable: the same refusal by load
+        forged = forge(tmp_path, cert_path, keys, edit)
+    refused(capsys, tmp_path, keys, forged, says)
+
+
+# Item 2, 3, 5: coverage -- everything the stability depends on must be what was certified.
+@pytest.mark.parametrize("controller, mass, extra, says", [
+    ("velocity:-3000.0049999", "60", [], "certifies controller velocity:-3000.0 exactly"),
+    ("velocity:-5000", "60", [], "certifies controller velocity:-3000.0 exactly"),
+    ("rig/controllers/example_ss.toml", "60", [], "certifies controller velocity:-3000.0"),
+    ("velocity:-3000", "130", [], "certifies m_C in [45, 125] kg; --mass 130 kg is outside"),
+    ("velocity:-3000", "60", ["--Ts", "0.02"], "certifies Ts = 0.001 s, the run has --Ts 0.02"),
+    ("velocity:-3000", "60", ["--watchdog-cycles", "1000000000"], "certifies the safety options"),
+    ("velocity:-3000", "60", ["--ramp-rate", "1e4"], "certifies the safety options"),
+])
+def test_a_run_the_certificate_does_not_cover_is_refused(cert_path, keys, tmp_path, capsys,
+                                                         controller, mass, extra, says):
+    refused(capsys, tmp_path, keys, cert_path, says, controller=controller, mass=mass,
+            extra=extra)
+
+
+def test_another_rig_is_refused_and_the_same_parameters_reformatted_are_not(cert_path, keys,
+                                                                            tmp_path, capsys,
+                                                                            rig):
     other = tmp_path / "stiffer.toml"
     rig.replace(**{"spring.c": 36000.0}).save(other)
-    code, log = hil(tmp_path, "velocity:-3000", "60", "--certificate", str(cert_path), "--rig", str(other))
-    assert code == 2
-    assert "certifies a different rig" in capsys.readouterr().err
-    # The same parameters written out again (other formatting) are the same rig.
+    refused(capsys, tmp_path, keys, cert_path, "certifies a different rig", extra=["--rig", str(other)])
     same = tmp_path / "same.toml"
     rig.save(same, header="re-saved copy")
-    code, _ = hil(tmp_path / "b", "velocity:-3000", "60", "--certificate", str(cert_path), "--rig", str(same))
+    code, _ = hil(tmp_path / "b", "velocity:-3000", "60", *gated(keys, cert_path, "--rig", str(same)))
     assert code == 0
 
 
-def test_gate_refuses_an_edited_certificate(cert_path, tmp_path, capsys):
-    cert = json.loads(cert_path.read_text())
-    cert["mass_range"] = [45.0, 200.0]
-    edited = tmp_path / "edited.json"
-    edited.write_text(json.dumps(cert))
-    code, _ = hil(tmp_path, "velocity:-3000", "60", "--certificate", str(edited))
-    assert code == 2
-    assert "edited after `qcar certify`" in capsys.readouterr().err
+def test_less_uncertainty_than_the_rig_requires_is_refused(keys, tmp_path, capsys, rig):
+    """Item 3: velocity:-7000 with --input-unc 0 gives μ < 1, proving nothing about the rig."""
+    claims = json.loads((keys / "cert.json").read_text())["claims"]
+    claims = copy.deepcopy(claims)
+    claims["controller"].update(gain=-7000.0, spec="velocity:-7000.0")
+    claims["uncertainty"]["input_unc"] = 0.0
+    claims["result"]["mu_upper_peak"] = 0.457
+    path = tmp_path / "weak.json"
+    certificate.save(certificate.sign(claims, certificate.load_private_key(keys / "lab.key")), path)
+    refused(capsys, tmp_path, keys, path, "is less than the rig requires",
+            controller="velocity:-7000")
+    # A gate file next to the rig file can require more (here: 10 % spring/damper uncertainty).
+    rig_file = tmp_path / "lab.toml"
+    rig.save(rig_file)
+    (tmp_path / "lab.gate.toml").write_text(
+        f'trusted_keys = ["{keys / "lab.pub"}"]\n[minimum]\nparam_unc = 0.1\n')
+    code, log = hil(tmp_path, "velocity:-3000", "60", "--certificate", str(keys / "cert.json"),
+                    "--rig", str(rig_file))
+    err = capsys.readouterr().err
+    assert code == 2 and "param_unc >= 0.1" in err and "lab.gate.toml" in err
 
 
-def test_gate_refuses_mu_at_or_above_one(tmp_path, capsys, rig):
-    """What certify writes for a controller that is not robustly stable (e.g. R = -7000)."""
-    analysis = dict(mass_range=[45.0, 125.0], param_unc=0.0, input_unc=0.05, lfr="reduced", mu_upper_peak=1.22,
-                    mu_lower_peak=0.9, margin=0.82, critical_frequency=35.0, robustly_stable=False)
-    path = tmp_path / "bad.json"
-    certificate.save(certificate.make_certificate(rig, "test", "velocity:-7000", analysis), path)
-    code, log = hil(tmp_path, "velocity:-7000", "60", "--certificate", str(path))
-    assert code == 2
-    assert "μ upper peak 1.22 >= 1" in capsys.readouterr().err
-    assert not log.exists()
+def test_a_signed_claim_the_analysis_does_not_reproduce_is_refused(cert_path, keys, tmp_path,
+                                                                   capsys):
+    """A certificate is evidence, not a ticket: a trusted signer's optimistic μ is re-checked."""
+    forged = forge(tmp_path, cert_path, keys,
+                   lambda c: c["claims"]["result"].update(mu_upper_peak=0.1), resign="lab.key")
+    refused(capsys, tmp_path, keys, forged, "above the claimed 0.1: the claims do not hold")
 
 
-def test_gate_needs_a_certificate_or_no_gate(tmp_path, capsys):
-    code, _ = hil(tmp_path, "velocity:-3000", "60")
-    assert code == 2
-    assert "--certificate" in capsys.readouterr().err
+def test_mu_at_or_above_one_is_refused(cert_path, keys, tmp_path, capsys):
+    forged = forge(tmp_path, cert_path, keys, lambda c: c["claims"]["result"].update(
+        mu_upper_peak=1.22, robustly_stable=False), resign="lab.key")
+    refused(capsys, tmp_path, keys, forged, "μ upper peak 1.22 >= 1")
 
 
-def test_certify_bad_input(tmp_path, capsys):
+def test_a_fifo_a_device_and_a_huge_file_are_refused_without_reading_them(keys, tmp_path, capsys):
+    fifo = tmp_path / "cert.fifo"
+    os.mkfifo(fifo)
+    done = []
+    t = threading.Thread(target=lambda: done.append(
+        hil(tmp_path / "f", "velocity:-3000", "60", *gated(keys, fifo))))
+    t.start()
+    t.join(30)
+    assert done and done[0][0] == 2                 # refused at once, no hang
+    assert "not a regular file" in capsys.readouterr().err
+    refused(capsys, tmp_path, keys, "/dev/zero", "not a regular file")
+    big = tmp_path / "big.json"
+    big.write_bytes(b" " * (certificate.MAX_CERT_BYTES + 1))
+    refused(capsys, tmp_path, keys, big, "at most 65536")
+
+
+def test_certify_bad_input(keys, tmp_path, capsys):
     ss = tmp_path / "c.toml"
-    ss.write_text('[controller]\ntype = "statespace"\nTs = 0.001\nA = [[0.5]]\nB = [[1, 0, 0]]\nC = [[1]]\nD = [[0, 0, 0]]\n')
-    assert main(["certify", "--controller", str(ss), "--out", str(tmp_path / "x.json")]) == 2
+    ss.write_text('[controller]\ntype = "statespace"\nTs = 0.001\nA = [[0.5]]\nB = [[1, 0, 0]]\n'
+                  'C = [[1]]\nD = [[0, 0, 0]]\n')
+    key = ["--key", str(keys / "lab.key")]
+    out = ["--out", str(tmp_path / "x.json")]
+    assert main(["certify", "--controller", str(ss), *key, *out]) == 2
     assert "velocity feedback" in capsys.readouterr().err
-    assert main(["certify", "--controller", "velocity:-3000", "--mass", "125:45",
-                 "--out", str(tmp_path / "x.json")]) == 2
+    assert main(["certify", "--controller", "velocity:-3000", "--mass", "125:45", *key, *out]) == 2
     assert "reversed" in capsys.readouterr().err
+    assert main(["certify", "--controller", "velocity:-3000", "--key", str(keys / "lab.pub"),
+                 *out]) == 2
+    assert "not an unencrypted PEM private key" in capsys.readouterr().err
     assert not (tmp_path / "x.json").exists()
-    with pytest.raises(certificate.CertificateError, match="no such certificate"):
+    with pytest.raises(certificate.CertificateError, match="no such file"):
         certificate.load(tmp_path / "missing.json")

@@ -1,59 +1,273 @@
-"""μ certificates: produce, store, check — the gate before a controller goes on the loop.
+"""μ certificates: produce, sign, store, check -- the gate before a controller goes on the loop.
 
-A certificate records what was proved (the robust-stability analysis of a controller on a rig over
-a payload range with an uncertainty spec) and what it was proved for: the rig's parameters (a hash
-of their canonical TOML, so comments and formatting do not matter but every value does), the
-controller, the mass range and the uncertainty. A digest over the whole content detects edits.
+A certificate is evidence, not a ticket. It holds *claims* -- what was proved and under which
+assumptions -- and an Ed25519 signature over them (the ``cryptography`` package):
+
+* ``rig``: the SHA-256 of the rig's canonical parameter TOML (comments and formatting do not
+  matter, every value does) and the file it came from;
+* ``controller``: the exact controller (velocity feedback: the gain as a float, compared with
+  ``==``, never after rounding);
+* ``loop``: the sample time Ts and the loop-delay model the analysis used (1.5 Ts: zero-order
+  hold and one cycle of latency, qcar.linear.loop_delay_model, Padé order 1);
+* ``uncertainty``: the payload range, the spring/damper and actuator-input uncertainty, the LFR;
+* ``analysis``: the frequency grid; ``safety``: the run's watchdog, sensor-loss limit and stop
+  ramp (the analysis assumes the drive stops within them);
+* ``result``: the μ bounds and the verdict.
+
+:func:`check` refuses, with the reason, anything that is not exactly covered: a file that is not
+a regular file of bounded size, a schema violation (types, sizes, finite numbers), a signature
+by a key the rig does not trust, claims about another rig, controller, Ts or safety options, an
+uncertainty smaller than the rig's required minimum (:class:`Policy`), a mass outside the range,
+μ >= 1 -- and then re-verifies the proof itself (:func:`verify_proof`: today by re-running the
+analysis; issue 11's ``qcar.robust.check_certificate`` of the stored μ scalings will replace
+that one function).
 """
 from __future__ import annotations
 
+import base64
 import hashlib
 import json
 import math
 import os
+import stat
+import tomllib
+from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 
-__all__ = ["CertificateError", "rig_digest", "make_certificate", "save", "load", "check", "FORMAT"]
+__all__ = ["CertificateError", "FORMAT", "Policy", "RunConditions", "rig_digest", "claims_digest",
+           "analyse", "certify", "sign", "save", "load", "check", "verify_proof", "keygen",
+           "load_public_key", "load_private_key", "key_id", "LOOP_DELAY"]
 
-FORMAT = "qcar-mu-certificate/1"
+FORMAT = "qcar-mu-certificate/2"
+MAX_CERT_BYTES = 64 * 1024          # a certificate is ~2 kB; a bigger file is refused unread
+MAX_KEY_BYTES = 16 * 1024
+LOOP_DELAY = {"model": "qcar.linear.loop_delay_model", "delay_Ts": 1.5, "pade_order": 1}
+OMEGA_RANGE = (1.0, 3000.0)         # [rad/s] the grid of qcar mu / certify
+MAX_FREQS = 2000
 
 
 class CertificateError(ValueError):
-    """A certificate that is missing, malformed, edited or does not cover the run."""
+    """A certificate that is missing, malformed, unsigned, forged or does not cover the run."""
 
+
+# ---------------------------------------------------------------------------- what a run is
+
+@dataclass(frozen=True)
+class RunConditions:
+    """What a run will do, as the gate compares it with a certificate's claims."""
+
+    params: object                  # qcar.Params
+    controller: object              # a qcar.controllers.Controller
+    mass: float
+    Ts: float = 1e-3
+    watchdog_cycles: int = 5
+    sensor_loss_cycles: int = 5
+    ramp_rate: float | None = None  # [N/s]; None: the rig's actuator rate_max
+
+    def safety(self) -> dict:
+        ramp = self.ramp_rate if self.ramp_rate is not None else self.params.actuator.rate_max
+        return {"watchdog_cycles": int(self.watchdog_cycles),
+                "sensor_loss_cycles": int(self.sensor_loss_cycles),
+                "ramp_rate_N_per_s": float(ramp)}
+
+
+@dataclass(frozen=True)
+class Policy:
+    """What the rig requires of a certificate: trusted keys and the minimum uncertainty.
+
+    From ``RIG.gate.toml`` next to the rig file (``trusted_keys = ["lab.pub"]``, paths relative
+    to that file; ``[minimum] param_unc, input_unc, mass_range``) and ``--trust KEY.pub``. The
+    minimum defaults to what ``qcar mu`` assumes by default: the rig's whole payload range,
+    input uncertainty 0.05, no parameter uncertainty.
+    """
+
+    keys: tuple = ()                # Ed25519PublicKey objects
+    min_param_unc: float = 0.0
+    min_input_unc: float = 0.05
+    min_mass_range: tuple | None = None   # None: the rig's payload.m_min:m_max
+    source: str = "defaults"
+
+    @classmethod
+    def for_rig(cls, params, rig_path=None, trust=()) -> "Policy":
+        keys = [load_public_key(p) for p in trust]
+        kw, source = {}, "defaults"
+        if rig_path is not None:
+            gate_file = Path(rig_path).with_suffix(".gate.toml")
+            if gate_file.is_file():
+                source = str(gate_file)
+                kw, listed = _read_gate_file(gate_file)
+                keys += [load_public_key(gate_file.parent / k) for k in listed]
+        lo, hi = params.payload.m_min, params.payload.m_max
+        kw.setdefault("min_mass_range", (float(lo), float(hi)))
+        return cls(keys=tuple(keys), source=source, **kw)
+
+
+def _read_gate_file(path: Path):
+    try:
+        data = tomllib.loads(_read_bounded(path, MAX_KEY_BYTES).decode("utf-8"))
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise CertificateError(f"{path}: not a readable gate file ({exc})") from None
+    unknown = set(data) - {"trusted_keys", "minimum"}
+    if unknown:
+        raise CertificateError(f"{path}: unknown entries {sorted(unknown)}; allowed: "
+                               "trusted_keys, [minimum]")
+    listed = data.get("trusted_keys", [])
+    if not (isinstance(listed, list) and all(isinstance(k, str) for k in listed)):
+        raise CertificateError(f"{path}: trusted_keys must be a list of key file names")
+    minimum = data.get("minimum", {})
+    kw = {}
+    for name, key in (("param_unc", "min_param_unc"), ("input_unc", "min_input_unc")):
+        if name in minimum:
+            kw[key] = _number(minimum[name], f"{path}: minimum.{name}", 0.0, 1.0)
+    if "mass_range" in minimum:
+        kw["min_mass_range"] = _mass_range(minimum["mass_range"], f"{path}: minimum.mass_range")
+    if set(minimum) - {"param_unc", "input_unc", "mass_range"}:
+        raise CertificateError(f"{path}: [minimum] allows param_unc, input_unc, mass_range")
+    return kw, listed
+
+
+# ---------------------------------------------------------------------------- keys
+
+def keygen(private_path, public_path) -> str:
+    """A new Ed25519 key pair: private key PEM (mode 0600), public key PEM; returns the key id.
+    Neither file may exist (a key is never overwritten)."""
+    from cryptography.hazmat.primitives import serialization
+    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+
+    key = Ed25519PrivateKey.generate()
+    private = key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
+                                serialization.NoEncryption())
+    public = key.public_key().public_bytes(serialization.Encoding.PEM,
+                                           serialization.PublicFormat.SubjectPublicKeyInfo)
+    for path, data, mode in ((private_path, private, 0o600), (public_path, public, 0o644)):
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0), mode)
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+    return key_id(key.public_key())
+
+
+def key_id(public_key) -> str:
+    """The first 16 hex digits of the SHA-256 of the raw public key."""
+    from cryptography.hazmat.primitives import serialization
+
+    raw = public_key.public_bytes(serialization.Encoding.Raw, serialization.PublicFormat.Raw)
+    return hashlib.sha256(raw).hexdigest()[:16]
+
+
+def load_public_key(path):
+    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
+    from cryptography.hazmat.primitives.serialization import load_pem_public_key
+
+    try:
+        key = load_pem_public_key(_read_bounded(path, MAX_KEY_BYTES))
+    except ValueError as exc:
+        raise CertificateError(f"{path}: not a PEM public key ({exc})") from None
+    if not isinstance(key, Ed25519PublicKey):
+        raise CertificateError(f"{path}: not an Ed25519 public key")
+    return key
+
+
+def load_private_key(path):
+    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+    from cryptography.hazmat.primitives.serialization import load_pem_private_key
+
+    try:
+        key = load_pem_private_key(_read_bounded(path, MAX_KEY_BYTES), password=None)
+    except (ValueError, TypeError) as exc:
+        raise CertificateError(f"{path}: not an unencrypted PEM private key ({exc})") from None
+    if not isinstance(key, Ed25519PrivateKey):
+        raise CertificateError(f"{path}: not an Ed25519 private key")
+    return key
+
+
+def _read_bounded(path, limit: int) -> bytes:
+    """The bytes of a regular file of at most ``limit`` bytes (no FIFO, device, directory)."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)   # a FIFO must not block the open
+    except FileNotFoundError:
+        raise CertificateError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise CertificateError(f"{path}: cannot be opened ({exc.strerror})") from None
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise CertificateError(f"{path}: not a regular file")
+        if info.st_size > limit:
+            raise CertificateError(f"{path}: {info.st_size} bytes; at most {limit}")
+        data = os.read(fd, limit + 1)
+        if len(data) > limit:
+            raise CertificateError(f"{path}: more than {limit} bytes")
+        return data
+    finally:
+        os.close(fd)
+
+
+# ---------------------------------------------------------------------------- producing
 
 def rig_digest(p) -> str:
     """SHA-256 of the rig's canonical parameter TOML (all values, no comments)."""
     return hashlib.sha256(p.to_toml().encode("utf-8")).hexdigest()
 
 
-def _content_digest(cert: dict) -> str:
-    body = {k: v for k, v in cert.items() if k != "digest"}
-    return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+def _canonical(claims: dict) -> bytes:
+    return json.dumps(claims, sort_keys=True, separators=(",", ":"), ensure_ascii=True,
+                      allow_nan=False).encode()
 
 
-def make_certificate(p, rig_source: str, controller: str, analysis: dict) -> dict:
-    """A certificate from a finished analysis (the dict `qcar mu --json` prints)."""
+def claims_digest(claims: dict) -> bytes:
+    """SHA-256 of the canonical claims (what is signed, and what the controller announces)."""
+    return hashlib.sha256(_canonical(claims)).digest()
+
+
+def analyse(p, R: float, uncertainty: dict, Ts: float, freqs: int) -> dict:
+    """The robust-stability analysis the claims describe (the one both certify and the gate
+    run): μ of F_act = R z_C_dot over the uncertainty, with the loop delay of ``Ts``."""
+    import numpy as np
+
+    from qcar import uncertainty as U
+
+    spec = U.UncertaintySpec(m_range=tuple(uncertainty["mass_range"]),
+                             eta_c=uncertainty["param_unc"], eta_d=uncertainty["param_unc"],
+                             input_unc=uncertainty["input_unc"])
+    plant = U.plant_lfr(p, spec, uncertainty["lfr"], order=uncertainty["order"])
+    omega = np.geomspace(*OMEGA_RANGE, freqs)
+    a = U.analyse(p, spec, R, plant=plant, omega=omega, Ts=Ts,
+                  pade_order=LOOP_DELAY["pade_order"])
+    fin = lambda v: float(v) if math.isfinite(v) else None   # noqa: E731
+    return {"mu_upper_peak": fin(a.mu_upper_peak), "mu_lower_peak": fin(a.mu_lower_peak),
+            "critical_frequency": fin(a.critical_frequency),
+            "robustly_stable": bool(a.robustly_stable)}
+
+
+def certify(p, rig_source: str, R: float, uncertainty: dict, Ts: float, freqs: int,
+            safety: dict, key) -> dict:
+    """Run the analysis and return the signed certificate (``key``: Ed25519 private key)."""
     import qcar
 
-    cert = {
-        "format": FORMAT,
+    claims = {
         "tool": f"qcar {qcar.__version__}",
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        "rig": {"source": rig_source, "params_sha256": rig_digest(p)},
-        "controller": controller,
-        "mass_range": [float(m) for m in analysis["mass_range"]],
-        "uncertainty": {"param_unc": analysis["param_unc"], "input_unc": analysis["input_unc"],
-                        "lfr": analysis["lfr"]},
-        "mu_upper_peak": analysis["mu_upper_peak"],
-        "mu_lower_peak": analysis["mu_lower_peak"],
-        "margin": analysis["margin"],
-        "critical_frequency": analysis["critical_frequency"],
-        "robustly_stable": bool(analysis["robustly_stable"]),
+        "rig": {"source": str(rig_source)[:256], "params_sha256": rig_digest(p)},
+        "controller": {"kind": "velocity", "gain": float(R), "spec": f"velocity:{R!r}"},
+        "loop": {"Ts": float(Ts), **LOOP_DELAY},
+        "uncertainty": {"mass_range": [float(m) for m in uncertainty["mass_range"]],
+                        "param_unc": float(uncertainty["param_unc"]),
+                        "input_unc": float(uncertainty["input_unc"]),
+                        "lfr": uncertainty["lfr"], "order": int(uncertainty["order"])},
+        "analysis": {"freqs": int(freqs), "omega_range": list(OMEGA_RANGE)},
+        "safety": dict(safety),
+        "result": analyse(p, float(R), uncertainty, float(Ts), int(freqs)),
     }
-    cert["digest"] = _content_digest(cert)
-    return cert
+    return sign(claims, key)
+
+
+def sign(claims: dict, key) -> dict:
+    """The certificate of ``claims`` signed with ``key``."""
+    signature = key.sign(_canonical(claims))
+    return {"format": FORMAT, "claims": claims,
+            "signature": {"alg": "ed25519", "key_id": key_id(key.public_key()),
+                          "value": base64.b64encode(signature).decode("ascii")}}
 
 
 def save(cert: dict, path) -> None:
@@ -64,50 +278,219 @@ def save(cert: dict, path) -> None:
     os.replace(tmp, path)
 
 
+# ---------------------------------------------------------------------------- schema
+
+def _number(v, where: str, lo: float = -math.inf, hi: float = math.inf) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+            or not lo <= v <= hi:
+        raise CertificateError(f"{where} = {v!r}: must be a finite number in [{lo:g}, {hi:g}]")
+    return float(v)
+
+
+def _integer(v, where: str, lo: int, hi: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+        raise CertificateError(f"{where} = {v!r}: must be an integer in [{lo}, {hi}]")
+    return v
+
+
+def _text(v, where: str, limit: int = 256) -> str:
+    if not isinstance(v, str) or len(v) > limit:
+        raise CertificateError(f"{where}: must be a string of at most {limit} characters")
+    return v
+
+
+def _mass_range(v, where: str) -> tuple:
+    if not (isinstance(v, list) and len(v) == 2):
+        raise CertificateError(f"{where} = {v!r}: must be [lo, hi] in kg")
+    lo, hi = (_number(m, where, 1e-3, 1e5) for m in v)
+    if not lo < hi:
+        raise CertificateError(f"{where} = {v!r}: need lo < hi")
+    return lo, hi
+
+
+def _table(v, where: str, keys: set) -> dict:
+    if not isinstance(v, dict) or set(v) != keys:
+        got = sorted(v) if isinstance(v, dict) else type(v).__name__
+        raise CertificateError(f"{where}: must have exactly the entries {sorted(keys)}, got {got}")
+    return v
+
+
+def _check_schema(cert, where: str) -> dict:
+    """The claims of a structurally valid certificate (every type, range and size checked)."""
+    cert = _table(cert, where, {"format", "claims", "signature"})
+    if cert["format"] != FORMAT:
+        raise CertificateError(f"{where}: format {cert['format']!r}; this qcar reads {FORMAT!r} "
+                               "(re-run `qcar certify --key ...`)")
+    sig = _table(cert["signature"], f"{where}: signature", {"alg", "key_id", "value"})
+    if sig["alg"] != "ed25519":
+        raise CertificateError(f"{where}: signature.alg {sig['alg']!r}: only ed25519")
+    _text(sig["key_id"], f"{where}: signature.key_id", 16)
+    _text(sig["value"], f"{where}: signature.value", 100)
+    c = _table(cert["claims"], f"{where}: claims", {"tool", "created", "rig", "controller", "loop",
+                                                    "uncertainty", "analysis", "safety", "result"})
+    _text(c["tool"], "claims.tool")
+    _text(c["created"], "claims.created")
+    rig = _table(c["rig"], "claims.rig", {"source", "params_sha256"})
+    _text(rig["source"], "claims.rig.source")
+    _text(rig["params_sha256"], "claims.rig.params_sha256", 64)
+    ctrl = _table(c["controller"], "claims.controller", {"kind", "gain", "spec"})
+    if ctrl["kind"] != "velocity":
+        raise CertificateError(f"claims.controller.kind {ctrl['kind']!r}: only 'velocity'")
+    _number(ctrl["gain"], "claims.controller.gain", -1e7, 1e7)
+    _text(ctrl["spec"], "claims.controller.spec")
+    loop = _table(c["loop"], "claims.loop", {"Ts"} | set(LOOP_DELAY))
+    _number(loop["Ts"], "claims.loop.Ts", 1e-6, 1.0)
+    unc = _table(c["uncertainty"], "claims.uncertainty",
+                 {"mass_range", "param_unc", "input_unc", "lfr", "order"})
+    _mass_range(unc["mass_range"], "claims.uncertainty.mass_range")
+    _number(unc["param_unc"], "claims.uncertainty.param_unc", 0.0, 0.999)
+    _number(unc["input_unc"], "claims.uncertainty.input_unc", 0.0, 0.999)
+    if unc["lfr"] not in ("paper", "reduced"):
+        raise CertificateError(f"claims.uncertainty.lfr {unc['lfr']!r}: 'paper' or 'reduced'")
+    _integer(unc["order"], "claims.uncertainty.order", 1, 8)
+    an = _table(c["analysis"], "claims.analysis", {"freqs", "omega_range"})
+    _integer(an["freqs"], "claims.analysis.freqs", 20, MAX_FREQS)
+    if an["omega_range"] != list(OMEGA_RANGE):
+        raise CertificateError(f"claims.analysis.omega_range must be {list(OMEGA_RANGE)}")
+    safety = _table(c["safety"], "claims.safety",
+                    {"watchdog_cycles", "sensor_loss_cycles", "ramp_rate_N_per_s"})
+    _integer(safety["watchdog_cycles"], "claims.safety.watchdog_cycles", 1, 10_000)
+    _integer(safety["sensor_loss_cycles"], "claims.safety.sensor_loss_cycles", 1, 10_000)
+    _number(safety["ramp_rate_N_per_s"], "claims.safety.ramp_rate_N_per_s", 1e-6, 1e12)
+    res = _table(c["result"], "claims.result",
+                 {"mu_upper_peak", "mu_lower_peak", "critical_frequency", "robustly_stable"})
+    for name in ("mu_upper_peak", "mu_lower_peak", "critical_frequency"):
+        if res[name] is not None:
+            _number(res[name], f"claims.result.{name}", 0.0, 1e12)
+    if not isinstance(res["robustly_stable"], bool):
+        raise CertificateError(f"claims.result.robustly_stable = {res['robustly_stable']!r}: "
+                               "must be true or false")
+    return c
+
+
+def _no_constants(name):
+    raise ValueError(f"{name} is not JSON")
+
+
 def load(path) -> dict:
-    path = Path(path)
+    """The certificate at ``path``: a bounded regular file, strict JSON, the schema above."""
+    data = _read_bounded(path, MAX_CERT_BYTES)
     try:
-        cert = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise CertificateError(f"{path}: no such certificate") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise CertificateError(f"{path}: not a readable certificate ({e})") from None
-    if not isinstance(cert, dict) or cert.get("format") != FORMAT:
-        raise CertificateError(f"{path}: not a qcar μ certificate (format {FORMAT!r} expected)")
-    missing = [k for k in ("rig", "controller", "mass_range", "mu_upper_peak", "robustly_stable", "digest")
-               if k not in cert]
-    if missing:
-        raise CertificateError(f"{path}: certificate lacks {missing}")
-    if cert["digest"] != _content_digest(cert):
-        raise CertificateError(f"{path}: the certificate was edited after `qcar certify` wrote it (digest mismatch)")
+        cert = json.loads(data.decode("utf-8"), parse_constant=_no_constants)
+    except (UnicodeDecodeError, ValueError, RecursionError) as exc:
+        raise CertificateError(f"{path}: not a readable certificate ({exc})") from None
+    _check_schema(cert, str(path))
     return cert
 
 
-def _same_controller(a: str, b: str) -> bool:
-    """velocity:-3000 and velocity:-3000.0 are the same controller."""
-    from qcar.controllers import parse_controller_spec
+# ---------------------------------------------------------------------------- checking
 
+def _verify_signature(cert: dict, keys, where: str) -> str:
+    from cryptography.exceptions import InvalidSignature
+
+    if not keys:
+        raise CertificateError(f"{where}: no trusted key: give --trust KEY.pub or list keys in "
+                               "the rig's RIG.gate.toml (trusted_keys)")
+    sig = cert["signature"]
     try:
-        return parse_controller_spec(a).spec == parse_controller_spec(b).spec
+        value = base64.b64decode(sig["value"], validate=True)
     except ValueError:
-        return a.strip() == b.strip()
+        raise CertificateError(f"{where}: signature.value is not base64") from None
+    body = _canonical(cert["claims"])
+    for key in keys:
+        try:
+            key.verify(value, body)
+            return key_id(key)
+        except InvalidSignature:
+            continue
+    raise CertificateError(f"{where}: the signature (key {sig['key_id']!r}) is not valid for any "
+                           f"trusted key: forged, edited after signing, or signed by an untrusted key")
 
 
-def check(path, p, controller: str, m_C: float) -> dict:
-    """The certificate at ``path`` if it covers rig ``p``, ``controller`` and mass ``m_C`` with μ < 1;
-    otherwise CertificateError saying exactly what does not match."""
-    cert = load(path)
-    if cert["rig"].get("params_sha256") != rig_digest(p):
-        raise CertificateError(f"{path}: certifies a different rig (parameters of {cert['rig'].get('source')!r}); "
-                               "run `qcar certify` for this rig file")
-    if not _same_controller(cert["controller"], controller):
-        raise CertificateError(f"{path}: certifies controller {cert['controller']!r}, not {controller!r}")
-    lo, hi = cert["mass_range"]
-    if not lo <= m_C <= hi:
-        raise CertificateError(f"{path}: certifies m_C in [{lo:g}, {hi:g}] kg; --mass {m_C:g} kg is outside")
-    mu = cert["mu_upper_peak"]
-    if mu is None or not math.isfinite(mu) or mu >= 1.0 or not cert["robustly_stable"]:
+def _check_coverage(c: dict, run: RunConditions, policy: Policy, where: str) -> list[str]:
+    """Reasons (empty: none) why claims ``c`` do not cover ``run``."""
+    from qcar.controllers import VelocityFeedback
+
+    why = []
+    if c["rig"]["params_sha256"] != rig_digest(run.params):
+        why.append(f"certifies a different rig (parameters of {c['rig']['source']!r}); run "
+                   "`qcar certify` for this rig file")
+    gain = c["controller"]["gain"]
+    if not (isinstance(run.controller, VelocityFeedback) and run.controller.R == gain):
+        why.append(f"certifies controller velocity:{gain!r} exactly, not "
+                   f"{getattr(run.controller, 'spec', run.controller)!r}")
+    if c["loop"]["Ts"] != run.Ts:
+        why.append(f"certifies Ts = {c['loop']['Ts']!r} s, the run has --Ts {run.Ts!r}")
+    if {k: c["loop"][k] for k in LOOP_DELAY} != LOOP_DELAY:
+        why.append(f"assumes the loop delay {c['loop']!r}, this runtime has {LOOP_DELAY}")
+    if c["safety"] != run.safety():
+        why.append(f"certifies the safety options {c['safety']}, the run has {run.safety()}")
+    unc = c["uncertainty"]
+    lo, hi = unc["mass_range"]
+    if not lo <= run.mass <= hi:
+        why.append(f"certifies m_C in [{lo:g}, {hi:g}] kg; --mass {run.mass:g} kg is outside")
+    mlo, mhi = policy.min_mass_range
+    if lo > mlo or hi < mhi:
+        why.append(f"mass range [{lo:g}, {hi:g}] kg is narrower than the rig requires "
+                   f"[{mlo:g}, {mhi:g}] ({policy.source})")
+    if unc["param_unc"] < policy.min_param_unc or unc["input_unc"] < policy.min_input_unc:
+        why.append(f"uncertainty param_unc {unc['param_unc']:g}, input_unc {unc['input_unc']:g} "
+                   f"is less than the rig requires (param_unc >= {policy.min_param_unc:g}, "
+                   f"input_unc >= {policy.min_input_unc:g}; {policy.source})")
+    res = c["result"]
+    mu = res["mu_upper_peak"]
+    if mu is None or mu >= 1.0 or not res["robustly_stable"]:
         shown = "infinite (nominally unstable)" if mu is None else f"{mu:.4g}"
-        raise CertificateError(f"{path}: μ upper peak {shown} >= 1: the controller is NOT proved robustly stable "
-                               "for this rig; the drive stays disabled")
-    return cert
+        why.append(f"μ upper peak {shown} >= 1: the controller is NOT proved robustly stable "
+                   "for this rig; the drive stays disabled")
+    return why
+
+
+_VERIFIED: dict[bytes, dict] = {}   # analysis inputs -> re-computed result, for this process
+
+
+def _analysis_key(claims: dict) -> bytes:
+    """What the analysis depends on (the rig's digest was compared with the run's before)."""
+    inputs = {k: claims[k] for k in ("controller", "loop", "uncertainty", "analysis")}
+    inputs["rig"] = claims["rig"]["params_sha256"]
+    return claims_digest(inputs)
+
+
+def verify_proof(claims: dict, params) -> dict:
+    """Re-verify the claimed proof; returns the re-computed result or CertificateError.
+
+    Today by re-running the analysis the claims describe (memoised per process by the
+    analysis inputs: a process runs one analysis once). Issue 11's check of the stored μ scalings
+    (``qcar.robust.check_certificate``) replaces the body of this one function.
+    """
+    digest = _analysis_key(claims)
+    result = _VERIFIED.get(digest)
+    if result is None:
+        result = analyse(params, claims["controller"]["gain"], claims["uncertainty"],
+                         claims["loop"]["Ts"], claims["analysis"]["freqs"])
+        _VERIFIED[digest] = result
+    mu, claimed = result["mu_upper_peak"], claims["result"]["mu_upper_peak"]
+    if mu is None or mu >= 1.0 or not result["robustly_stable"]:
+        shown = "infinite" if mu is None else f"{mu:.4g}"
+        raise CertificateError(f"re-running the analysis gives μ upper peak {shown} >= 1 "
+                               f"(the certificate claims {claimed}): not proved")
+    if claimed is None or mu > claimed * (1 + 1e-6) + 1e-9:
+        raise CertificateError(f"re-running the analysis gives μ upper peak {mu:.6g}, above the "
+                               f"claimed {claimed}: the claims do not hold")
+    return result
+
+
+def check(path, run: RunConditions, policy: Policy) -> dict:
+    """The claims of the certificate at ``path`` if it is signed by a trusted key, covers ``run``
+    under ``policy`` and its proof re-verifies; otherwise CertificateError saying why."""
+    cert = load(path)
+    signer = _verify_signature(cert, policy.keys, str(path))
+    claims = cert["claims"]
+    why = _check_coverage(claims, run, policy, str(path))
+    if why:
+        raise CertificateError(f"{path}: " + "; ".join(why))
+    try:
+        verify_proof(claims, run.params)
+    except CertificateError as exc:
+        raise CertificateError(f"{path}: {exc}") from None
+    return dict(claims, signed_by=signer)

@@ -5,6 +5,7 @@ import argparse
 import functools
 import json
 import math
+import shutil
 import sys
 from pathlib import Path
 
@@ -195,22 +196,37 @@ def _demo_gate_and_hil(args, p, out: Path, m: float, R: float) -> int:
     the (virtual) rig over the CAN bus, through the gate."""
     from qcar import certificate
     from qcar.hil import cli as hil_cli
-    from qcar.mu_cli import add_analysis_arguments, analyse_gain
+    from qcar.mu_cli import add_analysis_arguments, parse_range
 
     mu_parser = argparse.ArgumentParser()
     add_analysis_arguments(mu_parser)  # qcar certify's defaults (reduced LFR, paper's input weight)
-    summary, _ = analyse_gain(mu_parser.parse_args(["--freqs", "60"]), p, R, quiet=True)
+    opts = mu_parser.parse_args(["--freqs", "60"])
+    # A demo key of its own, in the output directory: the rig trusts it for this run only.
+    key, pub = out / "demo-key.key", out / "demo-key.pub"
+    key.unlink(missing_ok=True)
+    pub.unlink(missing_ok=True)
+    certificate.keygen(key, pub)
+    uncertainty = {"mass_range": list(parse_range(opts.mass, p)), "param_unc": opts.param_unc,
+                   "input_unc": opts.input_unc, "lfr": opts.lfr, "order": opts.order}
+    safety = certificate.RunConditions(p, None, m).safety()
+    cert = certificate.certify(p, args.rig or "built-in test rig", R, uncertainty, 1e-3, opts.freqs, safety,
+                               certificate.load_private_key(key))
     cert_path = out / "certificate.json"
-    certificate.save(certificate.make_certificate(p, args.rig or "built-in test rig", f"velocity:{R:g}", summary),
-                     cert_path)
+    certificate.save(cert, cert_path)
+    summary = dict(cert["claims"]["result"], mass_range=uncertainty["mass_range"])
     mu = summary["mu_upper_peak"]
     print(f"mu analysis (reduced LFR, m_C in [{summary['mass_range'][0]:g}, {summary['mass_range'][1]:g}] kg, "
           f"input uncertainty (s+20)/(s+400)): mu upper peak {mu:.3f}, lower {summary['mu_lower_peak']:.3f} -> "
-          f"{'robustly stable' if summary['robustly_stable'] else 'NOT robustly stable'}; wrote {cert_path}")
+          f"{'robustly stable' if summary['robustly_stable'] else 'NOT robustly stable'}; wrote {cert_path} "
+          f"(signed with the demo key {key})")
+    hil_dir = out / "hil"
+    if (hil_dir / "summary.json").is_file() and not (hil_dir / "run.lock").exists():
+        shutil.rmtree(hil_dir)  # the previous demo's HIL run: a run needs a fresh log directory
     parser = argparse.ArgumentParser()
     hil_cli.add_arguments(parser)
     hil_args = ["--controller", f"velocity:{R:g}", "--mass", f"{m:g}", "--road", "iso8608:C", "--duration", "3",
-                "--certificate", str(cert_path), "--log-dir", str(out / "hil"), "--quiet"]
+                "--certificate", str(cert_path), "--trust", str(pub), "--log-dir",
+                str(out / "hil"), "--quiet"]
     if args.rig:
         hil_args += ["--rig", args.rig]
     code = hil_cli.run(parser.parse_args(hil_args))
@@ -222,34 +238,6 @@ def _demo_gate_and_hil(args, p, out: Path, m: float, R: float) -> int:
 
 def _change(before, after, key) -> str:
     return f"{100.0 * (after[key] / before[key] - 1.0):+.0f} %"
-
-
-# ---- qcar certify -----------------------------------------------------------------------------
-
-def cmd_certify(args) -> int:
-    """μ analysis of the controller on the rig, written as a certificate for `qcar hil`'s gate."""
-    import qcar
-    from qcar import certificate
-    from qcar.mu_cli import analyse_gain
-
-    p = _load_rig(args.rig)
-    ctrl = qcar.controllers.parse_controller_spec(args.controller)
-    if not isinstance(ctrl, qcar.controllers.VelocityFeedback):
-        raise CliError(f"--controller {args.controller!r}: qcar certify analyses velocity feedback "
-                       "(velocity:R) so far; state-space controllers cannot be certified yet")
-    out_path = Path(args.out)
-    if not out_path.resolve().parent.is_dir():
-        raise CliError(f"--out {args.out}: the directory {out_path.resolve().parent} does not exist")
-    summary, _ = analyse_gain(args, p, ctrl.R, quiet=False)
-    cert = certificate.make_certificate(p, args.rig or "built-in test rig (qcar.Params.testrig())", ctrl.spec,
-                                        summary)
-    certificate.save(cert, out_path)
-    mu = summary["mu_upper_peak"]
-    verdict = "robustly stable: the gate will let it on the loop" if cert["robustly_stable"] else \
-        "NOT robustly stable: the gate will refuse it"
-    print(f"qcar certify: {ctrl.spec} on m_C in [{summary['mass_range'][0]:g}, {summary['mass_range'][1]:g}] kg: "
-          f"mu upper peak {'inf' if mu is None else f'{mu:.4f}'} -> {verdict}; wrote {out_path}")
-    return 0
 
 
 # ---- entry ------------------------------------------------------------------------------------
@@ -299,11 +287,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     from qcar import mu_cli
 
-    c = sub.add_parser("certify", help="mu robust-stability certificate for a controller (the HIL gate)")
-    c.add_argument("--controller", required=True, metavar="SPEC", help="velocity:R (N s/m)")
-    c.add_argument("--out", required=True, metavar="JSON", help="certificate file to write")
-    mu_cli.add_analysis_arguments(c)
-    c.set_defaults(func=cmd_certify)
+    from qcar import certify_cli
+
+    c = sub.add_parser("certify", help="signed mu robust-stability certificate for a controller (the HIL gate)")
+    certify_cli.add_certify_arguments(c)
+    c.set_defaults(func=certify_cli.cmd_certify)
+    k = sub.add_parser("keygen", help="Ed25519 key pair for signing certificates (qcar certify --key)")
+    certify_cli.add_keygen_arguments(k)
+    k.set_defaults(func=certify_cli.cmd_keygen)
 
     try:
         from qcar.hil import cli as hil_cli

@@ -20,7 +20,8 @@ def test_registers_on_a_parent_parser_and_runs(tmp_path, capsys):
     assert "WARNING: --no-gate" in err and "completed after 0.200 s" in err
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["gate"] == {"checked": False, "no_gate": True, "certificate": None,
-                               "note": "no certificate check (--no-gate)"}
+                               "note": "no certificate check (--no-gate)", "announce": None,
+                               "verified": []}
     assert summary["config"]["road"] == "bump:0.02:0.5" and summary["ticks"] == 200
     assert {"bus.log", "bus.asc"} <= set(summary["files"])
 
@@ -58,7 +59,7 @@ def test_bad_input_names_the_option_and_writes_nothing(tmp_path, capsys, extra, 
 
 @pytest.mark.parametrize("gate, says", [
     ([], "needs --certificate CERT.json"),
-    (["--certificate", "nope.json"], "--certificate: nope.json: no such certificate"),
+    (["--certificate", "nope.json"], "--certificate: nope.json: no such file"),
     (["--certificate", "pyproject.toml"], "pyproject.toml: not a readable certificate"),
     (["--certificate", "pyproject.toml", "--no-gate"], "exclude each other"),
 ])

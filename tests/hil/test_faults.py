@@ -222,10 +222,18 @@ def test_ctrl_c_leaves_complete_closed_logs(make_session):
     for name in ("bus.asc", "bus.blf"):                # closed properly: complete and readable
         frames = list(can.LogReader(str(session.log_dir / name)))
         assert len(frames) == summary["bus_frames_logged"], name
-    last = out.strip().splitlines()[-3:]
-    assert "Drive_RPDO1(" in last[0] and "Controlword: 0," in last[0]   # disable voltage
+    lines = out.strip().splitlines()
+    first_stop = next(i for i, x in enumerate(lines) if "Controlword: 2," in x)   # quick stop
+    assert all("Controlword: 2," in x for x in lines[first_stop:] if "Drive_RPDO1(" in x)
+    last = lines[-3:]
+    # The stop ran to a confirmed end: a status of switch-on disabled (0x240) with the force
+    # gone, then NMT stop, then the drive's heartbeat in "stopped".
+    assert "Drive_TPDO1(Statusword: 576," in last[0]
+    assert abs(float(last[0].split("ActualForce: ")[1].split(" N")[0])) <= 1.0
     assert "NMT(NMT_Command: Stop" in last[1]
     assert "Heartbeat_Drive(NMTState: Stopped)" in last[2]
+    assert summary["shutdown"]["controller_confirmed_off"] is True
+    assert summary["shutdown"]["drive_off"] is True
     plant = read_csv(session.log_dir / "signals_plant.csv")
     assert len(plant["k"]) == summary["plant"]["ticks"]
 

@@ -112,4 +112,7 @@ def test_lockstep_is_deterministic(make_session):
     _, b, _ = hil_run(make_session, controller, 0.5)
     for name in COLUMNS:
         assert np.array_equal(a[name], b[name])
-    assert len(a["z_C"]) == 501
+    # 500 ticks, then the stop cycles: set-point 0 until the actuator's force (it lags the
+    # set-point) is reported below 1 N -- the confirmed end of the run.
+    assert len(a["z_C"]) > 501 and np.all(a["F_set"][500:] == 0.0) and a["F_set"][499] != 0.0
+    assert abs(a["F_act"][-1]) <= 1.0 < abs(a["F_act"][-2])

@@ -15,8 +15,8 @@ from pathlib import Path
 
 from .bus import BUS_FORMS, BusSpecError
 from .gate import NO_GATE_WARNING, GateError, decide
-from .logs import BUS_LOG_FORMATS
-from .session import EXIT_CODES, NODES, Session
+from .logs import BUS_LOG_FORMATS, LogDirError, check_log_dir
+from .session import EXIT_CODES, NODES, Session, whole_ticks
 
 __all__ = ["add_arguments", "run", "main", "build_session", "UsageError"]
 
@@ -35,13 +35,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
       help="'velocity:R' (R in N s/m, e.g. velocity:-3000), 'passive', or a discrete "
            "state-space controller file (.toml, see rig/controllers/example_ss.toml)")
     a("--mass", type=float, default=45.0, metavar="KG", help="chassis mass m_C [kg] (45)")
-    a("--road", default="flat", metavar="SPEC",
-      help="road: flat, iso8608:C, iso8608:C:20, bump:0.05:0.5, csv:FILE (flat)")
-    a("--road-seed", type=int, default=1, metavar="N", help="seed of random roads (1)")
+    a("--road", default="iso8608:C", metavar="SPEC",
+      help="road: flat, iso8608:C, iso8608:C:20, bump:0.05:0.5, csv:FILE (iso8608:C, as "
+           "qcar simulate)")
+    a("--seed", "--road-seed", dest="road_seed", type=int, default=1, metavar="N",
+      help="road seed, as in qcar simulate (1)")
     a("--duration", type=float, default=10.0, metavar="S", help="plant time to run [s] (10)")
     a("--Ts", type=float, default=1e-3, metavar="S", help="sample time = SYNC period [s] (1e-3)")
     a("--dt", type=float, default=1e-4, metavar="S", help="plant integration step [s] (1e-4)")
-    a("--seed", type=int, default=0, metavar="N", help="seed of the sensor noise (0)")
+    a("--noise-seed", dest="seed", type=int, default=0, metavar="N",
+      help="sensor-noise seed, as in qcar simulate (0)")
     a("--realtime", action="store_true",
       help="pace SYNC on the wall clock (default: lockstep, as fast as possible)")
     a("--bus", default="local", metavar="SPEC",
@@ -61,7 +64,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
       help="with --realtime: run the loop under SCHED_FIFO priority N, 0 = leave it (10)")
     a("--dbc", default=None, metavar="DBC", help="CAN database (rig/qcar.dbc)")
     a("--certificate", default=None, metavar="JSON",
-      help="μ certificate that must cover rig, controller and mass (checked before enabling)")
+      help="signed μ certificate (qcar certify --key) that must cover this run exactly")
+    a("--trust", action="append", default=[], metavar="KEY.pub",
+      help="public key whose certificates the rig accepts (repeatable; also the trusted_keys "
+           "of RIG.gate.toml next to --rig)")
     a("--no-gate", action="store_true",
       help="run WITHOUT the certificate check (experiments only; recorded in the summary)")
     a("--quiet", action="store_true", help="no live status line")
@@ -89,12 +95,18 @@ def build_session(args, status=None) -> Session:
     _positive("--mass", args.mass, "kg")
     _positive("--duration", args.duration, "s")
     _positive("--Ts", args.Ts, "s")
+    try:                                 # before the road is generated for that long
+        whole_ticks(args.duration, args.Ts)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     _positive("--dt", args.dt, "s")
     if args.ramp_rate is not None:
         _positive("--ramp-rate", args.ramp_rate, "N/s")
     log_dir = Path(args.log_dir)
-    if log_dir.exists() and not log_dir.is_dir():
-        raise UsageError(f"--log-dir {args.log_dir!r} exists and is not a directory")
+    try:
+        check_log_dir(log_dir)
+    except LogDirError as exc:
+        raise UsageError(str(exc)) from None
     try:
         params = qcar.Params.from_toml(args.rig) if args.rig else qcar.Params.testrig()
     except FileNotFoundError:
@@ -110,8 +122,10 @@ def build_session(args, status=None) -> Session:
                                           seed=args.road_seed)
     except ValueError as exc:
         raise UsageError(f"--road: {exc}") from None
-    gate = decide(args.certificate, args.no_gate, params=params, controller=args.controller,
-                  mass=args.mass)
+    from qcar.certificate import RunConditions
+    conditions = RunConditions(params, controller, args.mass, args.Ts, args.watchdog_cycles,
+                               args.sensor_loss_cycles, args.ramp_rate)
+    gate = decide(args.certificate, args.no_gate, conditions, args.rig, args.trust)
     describe = {"controller": args.controller, "road": args.road, "road_seed": args.road_seed,
                 "rig": args.rig or "built-in test rig (qcar.Params.testrig())"}
     try:
@@ -149,7 +163,7 @@ def run(args) -> int:
         print(NO_GATE_WARNING, file=err)
     try:
         summary = session.run()
-    except BusSpecError as exc:          # the bus could not be opened: nothing was written
+    except (BusSpecError, LogDirError) as exc:   # no bus, or the directory taken: nothing written
         print(f"qcar hil: error: {exc}", file=err)
         return 2
     if status is not None:
@@ -162,6 +176,11 @@ def run(args) -> int:
         line += (f", misses {timing['misses']} (skipped {timing['skipped']}), lateness ms "
                  f"p50 {late['p50']:.3f} p99 {late['p99']:.3f} max {late['max']:.3f}")
     print(line + f"; logs in {session.log_dir}", file=err)
+    if summary.get("error"):
+        print(f"  reason: {summary['error']}", file=err)
+    shutdown = summary.get("shutdown") or {}
+    if shutdown.get("drive_off") is False or shutdown.get("controller_confirmed_off") is False:
+        print(f"  WARNING: the drive was not confirmed off: {shutdown}", file=err)
     for fault in summary["faults"]:
         print(f"  fault: {fault['kind']} ({fault['code']}) at tick {fault['tick']} "
               f"[{fault['node']}]: {fault['message']}", file=err)

@@ -11,17 +11,23 @@ fault of this node, until the drive reports its power stage off), "done".
 
 Lost or bad sensor frames make this cycle's output the safe force (0 N, the passive suspension;
 the controller's state is not advanced on a missing sample); after ``monitor.max_lost`` in a row
-the node faults, sends its EMCY and quick-stops the drive.
+the node faults, sends its EMCY and quick-stops the drive. So do: a controller output that is
+not finite or beyond the force limit (the command carries it saturated, then the quick stop), a
+drive status whose statusword is no CiA 402 state, more rejected frames than the budget
+(:class:`~qcar.hil.supervisor.RejectBudget`), and :meth:`ControllerNode.stop_now` (a signal or an
+exception elsewhere in the process). The stop phase ends only when a drive status confirms the
+power stage off (``confirmed_off``), or after STOP_TIMEOUT_CYCLES, which the summary reports.
 """
 from __future__ import annotations
 
+import math
 import time
 
 from .drive import (CW_ENABLE_OPERATION, CW_QUICK_STOP, CW_SHUTDOWN, CW_SWITCH_ON, State,
                     state_of_statusword)
 from .protocol import (COUNTER_MOD, FrameError, NODE_CONTROLLER, NODE_DRIVE, SYNC_COUNTER_MAX,
                        Protocol)
-from .supervisor import FAULT_CODES, Fault, SensorMonitor, error_register
+from .supervisor import FAULT_CODES, Fault, RejectBudget, SensorMonitor, error_register
 
 __all__ = ["ControllerNode", "CONTROLLER_COLUMNS", "SAFE_FORCE"]
 
@@ -29,6 +35,7 @@ SAFE_FORCE = 0.0                 # [N] output while sensor samples are missing
 HEARTBEAT_CYCLES = 100
 ENABLE_TIMEOUT_CYCLES = 100      # the drive must be enabled within this many SYNCs
 STOP_TIMEOUT_CYCLES = 20000      # and off within this many after the end (ramps take time)
+FORCE_OFF_N = 1.0                # [N] reported actuator force that counts as zero at the end
 DRIVE_LOST_CYCLES = 50           # no drive status for this many cycles: the drive is gone
 _ENABLE_STEP = {State.SWITCH_ON_DISABLED: CW_SHUTDOWN, State.NOT_READY: CW_SHUTDOWN,
                 State.READY_TO_SWITCH_ON: CW_SWITCH_ON, State.SWITCHED_ON: CW_ENABLE_OPERATION,
@@ -44,8 +51,13 @@ class ControllerNode:
     """See the module docstring. ``runtime`` is the C++ runtime (``update(y) -> float``)."""
 
     def __init__(self, bus, protocol: Protocol, runtime, n_ticks: int, Ts: float,
-                 monitor: SensorMonitor, table=None, log=None):
+                 monitor: SensorMonitor, table=None, log=None, force_limit: float = 2500.0,
+                 announce: bytes | None = None):
         self.bus, self.protocol, self.runtime = bus, protocol, runtime
+        self.force_limit = float(force_limit)
+        self.announce = announce          # certificate digest sent before enabling (the gate)
+        self.budget = RejectBudget()
+        self.confirmed_off = False        # a drive status showed the power stage off at the end
         self.n_ticks, self.Ts, self.monitor, self.table = int(n_ticks), float(Ts), monitor, table
         self.phase = "enabling"
         self.ended = ""               # "completed", "fault", "diverged", "interrupted"
@@ -106,7 +118,12 @@ class ControllerNode:
         if self._log is not None:
             self._log(msg)
         self._send(self.protocol.encode_nmt(1, NODE_DRIVE))
+        self._announce()
         return True
+
+    def _announce(self) -> None:
+        if self.announce is not None:
+            self._send(self.protocol.encode_announce(self.announce))
 
     def send_sync(self, slot: int) -> None:
         """SYNC of clock slot ``slot`` (counter 1..240)."""
@@ -145,6 +162,7 @@ class ControllerNode:
                 self.phase = "done"       # nobody left to stop
         else:
             self._silent = 0
+        self.budget.cycle()
         self._act(lateness_ms)
         self.cycles += 1
         if self.cycles % HEARTBEAT_CYCLES == 0:
@@ -160,6 +178,9 @@ class ControllerNode:
                 self.monitor.rejected[exc.kind] += 1
             else:
                 self.other_rejected += 1
+            if msg.arbitration_id == self.protocol.estop.frame_id:
+                self._on_estop({"EStopActive": 1})    # unreadable stop button: pressed
+            self._rejected()
             return
         handler = self._handlers.get(name)
         if handler is not None:
@@ -172,16 +193,30 @@ class ControllerNode:
             self.ticks = v["SampleCounter"]
         if v["SampleCounter"] != self.ticks % COUNTER_MOD or self._sensor_ok:
             self.monitor.rejected["counter"] += 1     # stale, repeated or foreign sample
+            self._rejected()
             return
         self._reading = (v["ChassisAccel"], v["ArmAngle"], v["ChassisVel"])
         self._sensor_ok = True
         self._status = None               # a status seen before this tick's sensors was older
 
+    def _rejected(self) -> None:
+        if self.budget.reject() and self.phase in ("enabling", "running"):
+            self.fault("frames_rejected", "more rejected frames than the budget "
+                                          f"(sensor {self.monitor.rejected}, other "
+                                          f"{self.other_rejected})")
+
     def _on_status(self, v: dict) -> None:
         word = v["Statusword"]
         state = self._states.get(word)
         if state is None:                 # decode each statusword value once
-            state = self._states[word] = state_of_statusword(word)
+            try:
+                state = self._states[word] = state_of_statusword(word)
+            except ValueError as exc:     # not a drive's status: never believed
+                self.other_rejected += 1
+                if self.phase in ("enabling", "running"):
+                    self.fault("status_invalid", str(exc))
+                self._rejected()
+                return
         self.drive_state = state
         # Reply time: SYNC out -> the drive's status of that SYNC in (sensors come before it).
         self._status = (word, v["ActualForce"], (time.perf_counter() - self._t_sync) * 1e3)
@@ -218,6 +253,8 @@ class ControllerNode:
             self.fault("enable_timeout", f"drive not enabled after {ENABLE_TIMEOUT_CYCLES} "
                                          f"cycles (state {self.drive_state.name})")
             return
+        if self._phase_cycles % 10 == 1:
+            self._announce()              # again, in case the drive came up after the first
         self._command(_ENABLE_STEP.get(self.drive_state, CW_SHUTDOWN), 0.0)
 
     def _running(self, lateness_ms: float) -> None:
@@ -227,6 +264,14 @@ class ControllerNode:
         if self._sensor_ok:
             self.monitor.received()
             u = self.runtime.update(self._reading)   # (the C++ runtime takes any sequence)
+            limit = self.force_limit
+            if not -limit <= u <= limit:             # also NaN: saturate, then quick stop
+                saturated = 0.0 if math.isnan(u) else max(-limit, min(limit, u))
+                self._command(CW_ENABLE_OPERATION, saturated)
+                self.fault("output_range", f"controller output {u!r} N outside "
+                                           f"[-{limit:g}, {limit:g}] N (sent saturated to "
+                                           f"{saturated:g} N, then quick stop)")
+                return
         else:
             u = SAFE_FORCE
             if self.monitor.missing():
@@ -245,8 +290,15 @@ class ControllerNode:
             self._command(CW_ENABLE_OPERATION, u)
 
     def _stopping(self) -> None:
-        if self.drive_state in _OFF or self._phase_cycles > STOP_TIMEOUT_CYCLES:
+        # A status of this cycle must show the power stage off and the actuator's force gone
+        # (it lags the set-point): an earlier status may be stale.
+        if (self._status is not None and self.drive_state in _OFF
+                and abs(self._status[1]) <= FORCE_OFF_N):
+            self.confirmed_off = True
             self.phase = "done"
+            return
+        if self._phase_cycles > STOP_TIMEOUT_CYCLES:
+            self.phase = "done"           # reported: confirmed_off stays False
             return
         self._command(self._stop_word, 0.0)
 
@@ -268,6 +320,7 @@ class ControllerNode:
 
     def _finish(self, ended: str) -> None:
         self.ended = self.ended or ended
+        self.confirmed_off = self._status is not None and self.drive_state in _OFF
         self.phase = "done"
 
     # ------------------------------------------------------------------ faults and exits
@@ -280,15 +333,21 @@ class ControllerNode:
                                              self.ticks))
         self._stop("fault", CW_QUICK_STOP)
 
-    def interrupt(self) -> None:
-        """Ctrl-C: power stage off at once (disable voltage), run ended "interrupted"."""
-        self.ended = "interrupted"
-        self.phase = "done"
-        self._command(0x0000, 0.0)
+    def stop_now(self, ended: str, kind: str | None = None, message: str = "") -> None:
+        """End the run from outside the cycle (a signal, an exception in the process): quick
+        stop; the session then runs cycles until the drive confirms its power stage off."""
+        if kind is not None:
+            self.faults.append(Fault(kind, FAULT_CODES[kind], self.ticks, "controller", message))
+        self.ended = ended
+        self._stop_word = CW_QUICK_STOP
+        self.confirmed_off = False
+        self._set_phase("stopping")
+        self._command(CW_QUICK_STOP, 0.0)
 
     def summary(self) -> dict:
         return {"ticks": self.ticks, "cycles": self.cycles, "phase": self.phase,
                 "drive_state": self.drive_state.name, "sensors": self.monitor.counts(),
                 "missing_drive_status": self.missing_status,
-                "other_rejected": self.other_rejected,
+                "other_rejected": self.other_rejected, "drive_confirmed_off": self.confirmed_off,
+                "announced_digest": self.announce.hex() if self.announce else None,
                 "faults": [f.as_dict() for f in self.faults], "emcy_received": self.emcy}

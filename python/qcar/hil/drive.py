@@ -16,6 +16,10 @@ State machine (CiA 402, transitions Tn as numbered there)::
     quick stop.
 
 One transition at most per SYNC, so the sequence is deterministic and visible in the logs.
+
+The E-stop latches (``estop_latched``, set by the plant node): a fault reset does not leave FAULT while the latch is
+set, and only :meth:`Drive.operator_reset` clears it, when the E-stop input reads clear. A bus
+frame cannot do that: the reset is the operator's, at the rig.
 """
 from __future__ import annotations
 
@@ -104,6 +108,7 @@ _TRANSITIONS = {
 }
 
 _RAMPING = (State.QUICK_STOP_ACTIVE, State.FAULT_REACTION_ACTIVE)
+_POWERED = (State.OPERATION_ENABLED,) + _RAMPING
 _NEXT_STATE: dict = {}          # (state, controlword bits 0-3) -> next state
 
 
@@ -134,6 +139,8 @@ class Drive:
         self._controlword = CW_DISABLE_VOLTAGE
         self._target = 0.0
         self._last_reset_bit = False
+        self.estop_latched = False     # set by an E-stop, cleared only by operator_reset
+        self.enable_allowed = True     # False: the gate holds the drive in switch-on disabled
 
     @property
     def statusword(self) -> int:
@@ -158,6 +165,18 @@ class Drive:
         self.fault_code = code
         return True
 
+    def operator_reset(self, estop_input_active: bool) -> bool:
+        """The operator's reset of a latched E-stop; refused (False) while the input is active."""
+        if estop_input_active:
+            return False
+        self.estop_latched = False
+        return True
+
+    @property
+    def powered(self) -> bool:
+        """True while the power stage is on or the force is still ramping down."""
+        return self.state in _POWERED
+
     def on_sync(self) -> float:
         """Advance one cycle with the latched command; return the force set-point [N]."""
         self._transition()
@@ -181,7 +200,7 @@ class Drive:
         if self.state is State.NOT_READY:
             self.state = State.SWITCH_ON_DISABLED                                      # T1
         elif self.state is State.FAULT:
-            if rising:
+            if rising and not self.estop_latched:
                 self.state, self.fault_code = State.SWITCH_ON_DISABLED, 0               # T15
         elif self.state is not State.FAULT_REACTION_ACTIVE and not reset_bit:
             # command_of reads bits 0-3 only: at most 8 x 16 pairs, each worked out once.
@@ -190,6 +209,8 @@ class Drive:
             if state is None:
                 state = _NEXT_STATE[key] = _TRANSITIONS.get((self.state, command_of(key[1])),
                                                             self.state)
+            if state is State.READY_TO_SWITCH_ON and not self.enable_allowed:
+                return                  # T2 refused: the gate did not see a verified controller
             self.state = state
 
     def _ramp_to_zero(self, force: float) -> float:

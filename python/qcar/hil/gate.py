@@ -1,9 +1,14 @@
-"""The gate before the drive is enabled: a μ certificate must cover the run.
+"""The gate before the drive is enabled: a signed μ certificate must cover the run.
 
-Certificates come from ``qcar certify`` (qcar.certificate): the drive is enabled only with one that
-matches the rig's parameters, the controller and a mass range containing --mass, and whose μ peak
-is below 1. ``--no-gate`` skips the check for experiments; it is loud and recorded in summary.json.
-:func:`decide` is the single place the session asks.
+Certificates come from ``qcar certify --key`` (qcar.certificate): the drive is enabled only with
+one signed by a key the rig trusts, whose claims cover this run exactly (rig, controller, Ts,
+loop delay, safety options, mass, at least the rig's minimum uncertainty) and whose proof
+re-verifies. ``--no-gate`` skips the check for experiments; it is loud and recorded in
+summary.json. :func:`decide` is the single place the session asks.
+
+In a split run each side decides on its own: the controller announces the digest of the claims
+it verified on the bus (Gate_Certificate), and a drive whose gate verified a certificate is not
+enabled without that announcement (qcar.hil.plant_node).
 """
 from __future__ import annotations
 
@@ -28,27 +33,47 @@ class GateDecision:
     no_gate: bool
     certificate: str | None
     note: str
+    announce: bytes | None = None     # 8 bytes of the claims digest, sent / required on the bus
+    verified: tuple = ()              # what the gate checked, one line each
 
     def as_dict(self) -> dict:
         return {"checked": self.checked, "no_gate": self.no_gate,
-                "certificate": self.certificate, "note": self.note}
+                "certificate": self.certificate, "note": self.note,
+                "announce": self.announce.hex() if self.announce else None,
+                "verified": list(self.verified)}
 
 
-def decide(certificate: str | Path | None, no_gate: bool, **run) -> GateDecision:
-    """Allow or refuse the run. ``run`` carries params (qcar.Params), controller (spec) and mass [kg]."""
+def decide(certificate: str | Path | None, no_gate: bool, run=None, rig_path=None,
+           trust=()) -> GateDecision:
+    """Allow or refuse the run (``run``: qcar.certificate.RunConditions)."""
     if no_gate:
         if certificate is not None:
             raise GateError("--certificate and --no-gate exclude each other: give one")
         return GateDecision(False, True, None, "no certificate check (--no-gate)")
     if certificate is None:
-        raise GateError("qcar hil needs --certificate CERT.json (a μ certificate from "
-                        "`qcar certify`) or --no-gate to run without the check")
-    from qcar.certificate import CertificateError, check
+        raise GateError("qcar hil needs --certificate CERT.json (a signed μ certificate from "
+                        "`qcar certify --key`) or --no-gate to run without the check")
+    from qcar.certificate import CertificateError, Policy, check, claims_digest
 
     try:
-        cert = check(certificate, run["params"], run["controller"], run["mass"])
+        policy = Policy.for_rig(run.params, rig_path, trust)
+        claims = check(certificate, run, policy)
     except CertificateError as exc:
         raise GateError(f"--certificate: {exc}") from None
+    unc, res = claims["uncertainty"], claims["result"]
+    verified = (f"signature: Ed25519, key {claims['signed_by']} (trusted: {policy.source}, "
+                f"{len(policy.keys)} key(s))",
+                f"rig parameters sha256 {claims['rig']['params_sha256']}",
+                f"controller velocity:{claims['controller']['gain']!r} (exact)",
+                f"Ts {claims['loop']['Ts']!r} s, loop delay {claims['loop']['delay_Ts']} Ts",
+                f"safety {claims['safety']}",
+                f"uncertainty m_C [{unc['mass_range'][0]:g}, {unc['mass_range'][1]:g}] kg, "
+                f"param_unc {unc['param_unc']:g}, input_unc {unc['input_unc']:g} (rig minimum "
+                f"met)",
+                f"proof re-verified by re-running the analysis: μ upper peak < 1")
     return GateDecision(True, False, str(certificate),
-                        f"certified: mu upper peak {cert['mu_upper_peak']:.4f} < 1 for m_C in "
-                        f"[{cert['mass_range'][0]:g}, {cert['mass_range'][1]:g}] kg")
+                        f"certified: mu upper peak {res['mu_upper_peak']:.4f} < 1 for m_C in "
+                        f"[{unc['mass_range'][0]:g}, {unc['mass_range'][1]:g}] kg",
+                        announce=claims_digest({k: v for k, v in claims.items()
+                                                if k != "signed_by"})[:8],
+                        verified=verified)

@@ -8,23 +8,94 @@
   per tick, no stalls).
 * :func:`write_summary` writes summary.json atomically (temp file, fsync, rename): a reader never
   sees half a summary.
+* :class:`LogDir` owns the run's directory: it must be new or empty (no stale files of an earlier
+  run), it is locked for the run (``run.lock``, created exclusively: a second run into it is
+  refused), and every file in it is created exclusively without following symlinks.
 
 Everything is closed (flushed) by :meth:`close`, which the session calls in a ``finally`` so a
-fault or Ctrl-C still leaves complete files.
+fault or Ctrl-C still leaves complete files. A write that fails (disk full, I/O error) raises
+:class:`LogWriteError` once; the writer then drops further writes, so that the session can still
+stop the drive, close everything and record the reason.
 """
 from __future__ import annotations
 
+import errno
 import json
 import os
+import time
 from pathlib import Path
 
 import can
 import numpy as np
 
-__all__ = ["BusLog", "CandumpWriter", "SignalTable", "write_summary", "BUS_LOG_FORMATS"]
+__all__ = ["BusLog", "CandumpWriter", "SignalTable", "write_summary", "BUS_LOG_FORMATS", "LogDir",
+           "LogDirError", "LogWriteError"]
 
 BUS_LOG_FORMATS = ("log", "asc", "blf")
 _LOG_CHANNEL = "can0"       # channel name written to the candump log
+
+
+LOCK_NAME = "run.lock"
+_EXCLUSIVE = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0)
+
+
+class LogDirError(ValueError):
+    """The log directory cannot be used for a new run (nothing was written)."""
+
+
+class LogWriteError(OSError):
+    """A log file could not be written (disk full, I/O error)."""
+
+
+def check_log_dir(path) -> Path:
+    """``path`` if a new run may use it: absent (it will be created) or an empty directory."""
+    path = Path(path)
+    if path.is_symlink() or (path.exists() and not path.is_dir()):
+        raise LogDirError(f"--log-dir {str(path)!r} exists and is not a directory")
+    if path.is_dir() and any(path.iterdir()):
+        raise LogDirError(f"--log-dir {str(path)!r} is not empty (files of an earlier run?): "
+                          "give a new or empty directory")
+    return path
+
+
+class LogDir:
+    """The run's directory, created or checked empty, and locked (see the module docstring)."""
+
+    def __init__(self, path):
+        self.path = check_log_dir(path)
+        self.path.mkdir(parents=True, exist_ok=True)
+        try:
+            fd = os.open(self.path / LOCK_NAME, _EXCLUSIVE, 0o644)
+        except FileExistsError:
+            raise LogDirError(f"--log-dir {str(self.path)!r} is in use by another run "
+                              f"({LOCK_NAME} exists)") from None
+        os.write(fd, f"{os.getpid()}\n".encode())
+        os.close(fd)
+        if any(p.name != LOCK_NAME for p in self.path.iterdir()):   # raced with another run
+            raise LogDirError(f"--log-dir {str(self.path)!r} was written by another run")
+
+    def create(self, name: str, binary: bool = False, buffering: int = -1):
+        """A new file in the directory, opened for writing (never an existing one or a link)."""
+        fd = os.open(self.path / name, _EXCLUSIVE, 0o644)
+        if binary:
+            return os.fdopen(fd, "wb", buffering=buffering)
+        return os.fdopen(fd, "w", newline="", buffering=buffering)
+
+    def unlock(self) -> None:
+        (self.path / LOCK_NAME).unlink(missing_ok=True)
+
+
+def _guarded(method):
+    """A writer method that raises LogWriteError on its first failure and is a no-op after."""
+    def guarded(self, *args):
+        if self.failed is not None:
+            return None
+        try:
+            return method(self, *args)
+        except (OSError, ValueError) as exc:        # ValueError: I/O on a closed file
+            self.failed = f"{self.name}: {exc}"
+            raise LogWriteError(errno.EIO, self.failed) from exc
+    return guarded
 
 
 class CandumpWriter(can.CanutilsLogWriter):
@@ -51,25 +122,48 @@ class CandumpWriter(can.CanutilsLogWriter):
 
 
 class BusLog:
-    """Writers for the frames on the bus (candump .log always, .asc/.blf on request)."""
+    """Writers for the frames on the bus (candump .log always, .asc/.blf on request).
 
-    def __init__(self, log_dir: Path, formats: tuple[str, ...] = ("log",)):
+    Timestamps: ``plant_time`` (lockstep) stamps every frame with the bus's plant time, set by
+    :meth:`cycle` at each SYNC (slot k: k·Ts) plus 1 µs per frame of the cycle, so the log is
+    monotonic in one frame order and plays back at plant speed; otherwise (real time) with the
+    real clock when the frame is logged.
+    """
+
+    name = "bus log"
+
+    def __init__(self, log_dir, formats: tuple[str, ...] = ("log",), plant_time: bool = False):
         unknown = [f for f in formats if f not in BUS_LOG_FORMATS]
         if unknown:
             raise ValueError(f"--bus-log format(s) {unknown} unknown; allowed: "
                              f"{', '.join(BUS_LOG_FORMATS)}")
+        if not isinstance(log_dir, LogDir):
+            log_dir = LogDir(log_dir)
         self.frames = 0
-        self._writers = [CandumpWriter(log_dir / "bus.log", channel=_LOG_CHANNEL)]
+        self.failed: str | None = None
+        self.plant_time = bool(plant_time)
+        self._t, self._n = 0.0, 0
+        self._writers = [CandumpWriter(log_dir.create("bus.log"), channel=_LOG_CHANNEL)]
         if "asc" in formats:
-            self._writers.append(can.ASCWriter(log_dir / "bus.asc"))
+            self._writers.append(can.ASCWriter(log_dir.create("bus.asc")))
         if "blf" in formats:
-            self._writers.append(can.BLFWriter(log_dir / "bus.blf"))
-        self.paths = [log_dir / f"bus.{f}" for f in ("log", "asc", "blf")
+            self._writers.append(can.BLFWriter(log_dir.create("bus.blf", binary=True)))
+        self.paths = [log_dir.path / f"bus.{f}" for f in ("log", "asc", "blf")
                       if f == "log" or f in formats]
 
+    def cycle(self, t: float) -> None:
+        """A SYNC at plant time ``t`` [s] (lockstep stamps)."""
+        self._t, self._n = t, 0
+
+    @_guarded
     def write(self, msg: can.Message) -> None:
         """Log one frame (received, or sent by the logging node: then ``is_rx`` is False)."""
         msg.channel = None              # the writers' default channel, not the bus's name
+        if self.plant_time:
+            msg.timestamp = self._t + min(self._n, 999) * 1e-6
+            self._n += 1
+        else:
+            msg.timestamp = time.time()
         for writer in self._writers:
             writer.on_message_received(msg)
         self.frames += 1
@@ -85,8 +179,16 @@ class BusLog:
         return n
 
     def close(self) -> None:
+        """Flush and close every writer (each one, even if another fails)."""
+        errors = []
         for writer in self._writers:
-            writer.stop()               # flushes and closes
+            try:
+                writer.stop()           # flushes and closes
+            except (OSError, ValueError) as exc:
+                errors.append(str(exc))
+        if errors and self.failed is None:
+            self.failed = f"{self.name}: {'; '.join(errors)}"
+            raise LogWriteError(errno.EIO, self.failed)
 
 
 class SignalTable:
@@ -97,16 +199,22 @@ class SignalTable:
     buffer does the batching of the actual writes; :meth:`close` flushes.
     """
 
-    def __init__(self, path: Path, columns: tuple[str, ...]):
+    def __init__(self, path: Path, columns: tuple[str, ...], log_dir: "LogDir | None" = None):
         self.path = Path(path)
+        self.name = self.path.name
         self.columns = tuple(columns)
         self.rows = 0
+        self.failed: str | None = None
         # %.17g: the CSV holds the exact doubles, so a run can be replayed from its files.
         self._format = ",".join(["%.17g"] * len(columns)) + "\n"
-        self._file = open(self.path, "w", newline="", buffering=1 << 16)
+        if log_dir is not None:
+            self._file = log_dir.create(self.path.name, buffering=1 << 16)
+        else:
+            self._file = open(self.path, "w", newline="", buffering=1 << 16)
         self._write = self._file.write
         self._write(",".join(self.columns) + "\n")
 
+    @_guarded
     def add(self, row: tuple) -> None:
         """Append one row (a tuple of len(columns) numbers)."""
         self._write(self._format % row)
@@ -114,7 +222,12 @@ class SignalTable:
 
     def close(self) -> None:
         if not self._file.closed:
-            self._file.close()
+            try:
+                self._file.close()
+            except OSError as exc:
+                if self.failed is None:
+                    self.failed = f"{self.name}: {exc}"
+                    raise LogWriteError(errno.EIO, self.failed) from exc
 
     def as_array(self) -> np.ndarray:
         """The rows written so far, read back (for tests and reports)."""
@@ -125,8 +238,9 @@ def write_summary(path: Path, summary: dict) -> None:
     """Write ``summary`` as JSON atomically (never a partial file at ``path``)."""
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
+    tmp.unlink(missing_ok=True)           # ours, from an earlier write that failed
     try:
-        with open(tmp, "w") as f:
+        with os.fdopen(os.open(tmp, _EXCLUSIVE, 0o644), "w") as f:
             json.dump(summary, f, indent=2, sort_keys=False, default=_json_default)
             f.write("\n")
             f.flush()

@@ -11,7 +11,21 @@ On every SYNC the node
 Steps 2 and 3 start with the first SYNC at which the drive is enabled (tick 0: the enable
 sequence happens with the rig at rest); before that a SYNC only does 1 and 4.
 Command frames pass through :class:`~qcar.hil.supervisor.CommandSupervisor`; a frame that fails a
-check is counted and dropped, so it never reaches the set-point.
+check is counted and dropped, so it never reaches the set-point; more rejected frames than the
+supervisor's budget fault the drive.
+
+Whatever the bus does, the drive ends with its power stage off:
+
+* NMT stop or pre-operational while the power stage is on faults the drive (its force ramps to
+  zero); a drive that is not off keeps running its cycle and reporting its status in any NMT
+  state, and commands that only lower the state (quick stop, disable voltage) are obeyed in any
+  NMT state: NMT can never switch off the quick-stop path.
+* The E-stop latches (see :mod:`qcar.hil.drive`); a frame on the E-stop's ID that fails
+  validation (e.g. a DLC of 2) counts as an E-stop: an unreadable stop button is a pressed one.
+* :meth:`PlantNode.ramp_down` runs the drive's cycle on its own clock (no SYNC needed): the plant
+  process calls it when SYNCs stop, the session when it could not confirm the drive off.
+* The gate: with ``required_digest`` set the drive refuses "shutdown -> ready to switch on"
+  (so it is never enabled) until the controller announced that certificate digest.
 """
 from __future__ import annotations
 
@@ -19,13 +33,14 @@ import math
 import operator
 import time
 
-from .drive import Drive
+from .drive import CW_DISABLE_VOLTAGE, Command, Drive, command_of
 from .protocol import COUNTER_MOD, FrameError, NODE_DRIVE, Protocol
 from .supervisor import FAULT_CODES, CommandSupervisor, Fault, error_register
 
 __all__ = ["PlantNode", "PLANT_COLUMNS", "NMT_PRE_OPERATIONAL", "NMT_OPERATIONAL"]
 
 NMT_BOOT_UP, NMT_STOPPED, NMT_OPERATIONAL, NMT_PRE_OPERATIONAL = 0, 4, 5, 127
+_LOWERING = (Command.QUICK_STOP, Command.DISABLE_VOLTAGE)   # obeyed in any NMT state
 HEARTBEAT_CYCLES = 100          # heartbeat period in SYNC cycles (100 ms at 1 kHz)
 _STATE_KEYS = ("z_C", "z_C_dot", "phi", "phi_dot", "F_act", "z_R", "F_tyre")
 PLANT_COLUMNS = (("k", "t", "y_acc", "y_phi", "y_vel", "F_set") + _STATE_KEYS
@@ -41,7 +56,8 @@ class PlantNode:
     """
 
     def __init__(self, bus, protocol: Protocol, plant, Ts: float, drive: Drive,
-                 supervisor: CommandSupervisor, table=None, drop_sensor=None):
+                 supervisor: CommandSupervisor, table=None, drop_sensor=None,
+                 required_digest: bytes | None = None):
         self.bus, self.protocol, self.plant, self.Ts = bus, protocol, plant, Ts
         self.drive, self.supervisor = drive, supervisor
         self.table, self.drop_sensor = table, drop_sensor
@@ -54,10 +70,16 @@ class PlantNode:
         self.ended = ""               # "diverged" once the plant left its valid range
         self._send = bus.send
         self._force_limit = protocol.force_range[1]
+        self.estop_active = False     # the E-stop input as the last E-stop frame gave it
+        self.required_digest = required_digest
+        self.announced: bytes | None = None   # certificate digest the controller announced
+        drive.enable_allowed = required_digest is None
         self._handlers = {"SYNC": self._on_sync, "Drive_RPDO1": self._on_command,
-                          "NMT": self._on_nmt, "EStop": self._on_estop}
+                          "NMT": self._on_nmt, "EStop": self._on_estop,
+                          "Gate_Certificate": self._on_announce}
         self._rx_ids = {protocol.db.get_message_by_name(name).frame_id
                         for name in self._handlers}
+        self._estop_id = protocol.estop.frame_id
         self._send(protocol.encode_heartbeat(NODE_DRIVE, NMT_BOOT_UP))
 
     # ------------------------------------------------------------------ receiving
@@ -92,16 +114,19 @@ class PlantNode:
             # node's (e.g. a sensor frame) is that node's receiver's business.
             if exc.kind == "unknown_id" or msg.arbitration_id in self._rx_ids:
                 self.supervisor.reject(exc.kind)
+            if msg.arbitration_id == self._estop_id:
+                self._on_estop({"EStopActive": 1})    # unreadable stop button: pressed
             return
         handler = self._handlers.get(name)
         if handler is not None:
             handler(values)
 
     def _on_command(self, v: dict) -> None:
-        if self.nmt_state != NMT_OPERATIONAL:
-            return                    # PDOs are only processed in the operational state
+        word = v["Controlword"]
+        if self.nmt_state != NMT_OPERATIONAL and command_of(word) not in _LOWERING:
+            return                    # PDOs are processed in "operational", stops always
         if self.supervisor.check_command(v["AliveCounter"], v["TargetForce"]):
-            self.drive.latch(v["Controlword"], v["TargetForce"])
+            self.drive.latch(word, v["TargetForce"])
 
     def _on_nmt(self, v: dict) -> None:
         if v["NMT_NodeId"] not in (0, NODE_DRIVE):
@@ -109,26 +134,45 @@ class PlantNode:
         command = v["NMT_Command"]
         if command == 1:
             self.nmt_state = NMT_OPERATIONAL
-        elif command == 2:
-            self.nmt_state = NMT_STOPPED
-        elif command == 128:
-            self.nmt_state = NMT_PRE_OPERATIONAL
+        elif command in (2, 128):
+            self.nmt_state = NMT_STOPPED if command == 2 else NMT_PRE_OPERATIONAL
+            if self.drive.powered:
+                self.fault("nmt", f"NMT command {command} while the power stage was on")
         self.heartbeat()
+
+    def _on_announce(self, v: dict) -> None:
+        digest = (v["DigestLo"] | v["DigestHi"] << 32).to_bytes(8, "little")
+        self.announced = digest
+        if self.required_digest is not None:
+            self.drive.enable_allowed = digest == self.required_digest
 
     def heartbeat(self) -> None:
         """Send a heartbeat now (also while waiting for a controller that is not there yet)."""
         self._send(self.protocol.encode_heartbeat(NODE_DRIVE, self.nmt_state))
 
     def _on_estop(self, v: dict) -> None:
-        if v["EStopActive"]:
+        self.estop_active = bool(v["EStopActive"])
+        if self.estop_active:
+            self.drive.estop_latched = True
             self.fault("estop", "emergency stop frame received")
+
+    def operator_reset(self) -> bool:
+        """The operator's E-stop reset at the rig: refused while the E-stop input is active."""
+        return self.drive.operator_reset(self.estop_active)
 
     # ------------------------------------------------------------------ the cycle
 
     def _on_sync(self, v: dict) -> None:
         self.syncs += 1
-        if self.nmt_state != NMT_OPERATIONAL:
+        self.cycle()
+
+    def cycle(self) -> None:
+        """One drive cycle (on a SYNC, or on the drive's own clock in :meth:`ramp_down`)."""
+        if self.nmt_state != NMT_OPERATIONAL and not self.drive.powered:
             return
+        if self.supervisor.over_budget:
+            self.fault("frames_rejected", f"{sum(self.supervisor.rejected.values())} frames "
+                                          "rejected: more than the budget")
         if self.supervisor.end_cycle():
             self.fault("watchdog", f"no valid command for {self.supervisor.watchdog_cycles} "
                                    "cycles")
@@ -141,6 +185,25 @@ class PlantNode:
             self._send_status(0.0)
         if self.syncs % HEARTBEAT_CYCLES == 0:
             self.heartbeat()
+
+    def ramp_down(self, kind: str, message: str, pace: float = 0.0,
+                  max_cycles: int = 1_000_000) -> bool:
+        """Fault (``kind``) and run the drive's cycle on its own clock, one cycle per ``pace``
+        seconds (0: as fast as possible, lockstep), until the power stage is off.
+
+        True once the drive is off (FAULT, zero force); the plant keeps being stepped meanwhile.
+        """
+        if self.drive.powered:
+            self.fault(kind, message)
+        self.drive.latch(CW_DISABLE_VOLTAGE, 0.0)      # nothing enables it again on its own
+        self.nmt_state = NMT_STOPPED
+        cycles = 0
+        while self.drive.powered and cycles < max_cycles:
+            if pace > 0.0:
+                time.sleep(pace)
+            self.cycle()
+            cycles += 1
+        return not self.drive.powered
 
     def _tick(self, force: float) -> None:
         plant, k = self.plant, self.ticks
@@ -185,5 +248,13 @@ class PlantNode:
         return {"ticks": self.ticks, "syncs": self.syncs, "sensor_frames": self.sensors_sent,
                 "drive_state": self.drive.state.name,
                 "fault_code": f"0x{self.drive.fault_code:04X}",
-                "commands": self.supervisor.counts(),
+                "commands": self.supervisor.counts(), "powered": self.drive.powered,
+                "force_setpoint_N": self.drive.setpoint, "estop_latched": self.drive.estop_latched,
+                "gate": {"required_digest": _hex(self.required_digest),
+                         "announced_digest": _hex(self.announced),
+                         "enable_allowed": self.drive.enable_allowed},
                 "faults": [f.as_dict() for f in self.faults], "ended": self.ended}
+
+
+def _hex(digest: bytes | None) -> str | None:
+    return None if digest is None else digest.hex()

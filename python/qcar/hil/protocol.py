@@ -310,6 +310,12 @@ class Protocol:
         """NMT module control (1 start, 2 stop, 128 pre-operational, 129 reset node)."""
         return self._frame("NMT", {"NMT_Command": command, "NMT_NodeId": node})
 
+    def encode_announce(self, digest: bytes) -> can.Message:
+        """Gate_Certificate: the first 8 bytes of the verified certificate's claims digest."""
+        value = int.from_bytes(digest[:8], "little")
+        return self._frame("Gate_Certificate", {"DigestLo": value & 0xFFFFFFFF,
+                                                "DigestHi": value >> 32})
+
     def encode_estop(self, active: bool = True) -> can.Message:
         """The emergency-stop frame."""
         return self._frame("EStop", {"EStopActive": int(active)})

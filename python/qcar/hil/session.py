@@ -9,16 +9,28 @@ run one side only, for separate processes on a shared bus (python-can-remote or 
 plant node is then driven purely by the SYNCs it receives, the controller node waits for the
 drive's status of each SYNC (lockstep) or until shortly before the next deadline (real time).
 
-Everything is validated and every bus opened before the first file is written; once the logs are
-open, the ``finally`` of :meth:`Session.run` closes them and writes summary.json whatever happens
-(completed, fault, diverged, Ctrl-C, or an internal error, which is re-raised after).
+Everything is validated and every bus opened before the first file is written; the log
+directory must be new or empty and is locked for the run (qcar.hil.logs.LogDir), and
+summary.json is written at the start ("running") and at the end.
+
+Whatever ends the run -- completion, a fault, SIGINT / SIGTERM / SIGHUP, an exception in a node
+or a log that cannot be written -- the ``finally`` of :meth:`Session.run` stops the drive first:
+the controller quick-stops it and runs cycles until a drive status confirms the power stage
+off, then sends NMT stop; if that cannot be confirmed, the in-process drive ramps down on its
+own clock (:meth:`PlantNode.ramp_down`). Then every file is closed and summary.json says how the
+run ended, why, and whether the drive was confirmed off (``shutdown``). Signals that arrive
+during that sequence are recorded, not obeyed: they cannot cut it short.
 """
 from __future__ import annotations
 
+import contextlib
 import datetime
 import hashlib
 import math
+import signal
+import threading
 import time
+import traceback
 from pathlib import Path
 
 from . import logs
@@ -31,7 +43,7 @@ from .plant_node import NMT_STOPPED, PLANT_COLUMNS, PlantNode
 from .protocol import NODE_DRIVE, Protocol
 from .supervisor import CommandSupervisor, SensorMonitor
 
-__all__ = ["Session", "NODES", "EXIT_CODES"]
+__all__ = ["Session", "NODES", "EXIT_CODES", "Stopped", "MAX_TICKS", "whole_ticks"]
 
 NODES = ("all", "plant", "controller")
 EXIT_CODES = {"completed": 0, "fault": 3, "diverged": 4, "interrupted": 130, "error": 1}
@@ -42,6 +54,59 @@ SYNC_TIMEOUT_CYCLES = 500       # plant process: SYNC lost after this many perio
 HEARTBEAT_WAIT = 0.1            # [s] plant process: heartbeat period while waiting for SYNC
 DRIVE_LOST_S = 0.5              # [s] real time, other process: no drive status for this long
 _EXTRA_CYCLES = 40000           # clock slots beyond the run: enable sequence and stop ramp
+MAX_TICKS = 10_000_000          # a run's length in SYNC periods (2.8 h at 1 kHz): bounds memory
+STOP_CYCLES = 20_000            # cycles the stop sequence may take (the ramp must fit in half)
+STOP_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
+
+
+class Stopped(KeyboardInterrupt):
+    """A stop signal (SIGINT, SIGTERM or SIGHUP) arrived during the run."""
+
+    def __init__(self, signum: int):
+        self.signum = signum
+        super().__init__(signal.Signals(signum).name)
+
+
+class _StopSignals:
+    """SIGINT/SIGTERM/SIGHUP raise :class:`Stopped` in the run; after :meth:`defer` they are
+    only recorded, so that the stop sequence runs to its end.
+
+    Handlers are installed even where a signal was ignored -- a shell's background job starts
+    with SIGINT ignored, and a run must still stop on it -- except SIGHUP under ``nohup``, whose
+    point is to ignore it. Only the main thread can install handlers; elsewhere this is a no-op.
+    """
+
+    def __init__(self):
+        self.received: list[str] = []
+        self._deferred = False
+        self._old = {}
+
+    def __enter__(self):
+        if threading.current_thread() is not threading.main_thread():
+            return self
+        for name in STOP_SIGNALS:
+            sig = getattr(signal, name, None)
+            if sig is None:
+                continue
+            old = signal.getsignal(sig)
+            if name == "SIGHUP" and old == signal.SIG_IGN:
+                continue
+            self._old[sig] = old
+            signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum, frame):
+        self.received.append(signal.Signals(signum).name)
+        if not self._deferred:
+            self._deferred = True         # one Stopped: the next ones cannot interrupt the stop
+            raise Stopped(signum)
+
+    def defer(self) -> None:
+        self._deferred = True
+
+    def __exit__(self, *exc):
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
 
 
 class Session:
@@ -72,7 +137,7 @@ class Session:
                              "separate processes")
         self.params, self.mass, self.road, self.controller = params, float(mass), road, controller
         self.duration, self.Ts, self.dt, self.seed = float(duration), float(Ts), float(dt), seed
-        self.n_ticks = int(round(self.duration / self.Ts))
+        self.n_ticks = whole_ticks(self.duration, self.Ts)
         self.realtime, self.node = bool(realtime), node
         self.log_dir = Path(log_dir)
         self.bus_log_formats = tuple(bus_log)
@@ -81,6 +146,12 @@ class Session:
         actuator = params.actuator
         self.force_limit = float(actuator.force_max)
         self.ramp_rate = float(ramp_rate if ramp_rate is not None else actuator.rate_max)
+        ramp_cycles = self.force_limit / (self.ramp_rate * self.Ts) if self.ramp_rate > 0 else math.inf
+        if not ramp_cycles <= STOP_CYCLES // 2:
+            raise ValueError(f"--ramp-rate {self.ramp_rate!r} N/s: the stop ramp from the force "
+                             f"limit {self.force_limit:g} N would take {ramp_cycles:.3g} cycles; "
+                             f"at most {STOP_CYCLES // 2}, i.e. at least "
+                             f"{self.force_limit / (STOP_CYCLES // 2 * self.Ts):g} N/s")
         self._check_sensor_resolution(params)
         self.plant = self.runtime = None
         self._ran = False
@@ -92,6 +163,23 @@ class Session:
         self.describe = describe or {}
         self.on_cycle, self.drop_sensor, self.status = on_cycle, drop_sensor, status
         self.rig_path, self.y_trim = rig_path, y_trim
+        # The rig file as it is now, when the run is set up (not when it ends).
+        self.rig_sha256 = (hashlib.sha256(Path(rig_path).read_bytes()).hexdigest()
+                           if rig_path is not None else None)
+        logs.check_log_dir(self.log_dir)  # refused now, before anything is opened
+        # On an external bus (a python-can-remote server, SocketCAN) frames arrive some time
+        # after they were sent: the nodes wait for them, and in real time a reply of an earlier
+        # SYNC can still come in late.
+        external = not self.spec.in_process
+        self._wait = ((0.9 * self.Ts if self.realtime else LOCKSTEP_REPLY_TIMEOUT)
+                      if external else 0.0)
+        self._stale = self.realtime and external
+        self._pace = self.Ts if self.realtime else 0.0   # the stop sequence's cycle period
+        self._slot = -1
+        self.traceback = None
+        self._logdir = None
+        self._signals = None
+        self.shutdown: dict = {}
         if int(rt_priority) != rt_priority or not 0 <= rt_priority <= 99:
             raise ValueError(f"--rt-priority must be an integer 0..99, got {rt_priority!r}")
         self.rt_priority = int(rt_priority) if self.realtime else 0
@@ -145,11 +233,12 @@ class Session:
         drive = Drive(self.Ts, self.ramp_rate)
         supervisor = CommandSupervisor(self.force_limit, self.watchdog_cycles)
         return PlantNode(bus, self.protocol, self.plant, self.Ts, drive, supervisor, table,
-                         self.drop_sensor)
+                         self.drop_sensor, required_digest=self.gate.announce)
 
     def _make_controller_node(self, bus, table):
         return ControllerNode(bus, self.protocol, self.runtime, self.n_ticks, self.Ts,
-                              SensorMonitor(self.sensor_loss_cycles), table, self._buslog.write)
+                              SensorMonitor(self.sensor_loss_cycles), table, self._buslog.write,
+                              force_limit=self.force_limit, announce=self.gate.announce)
 
     def _trim_outputs(self):
         """Sensor values at the trim point, for a controller process without the plant."""
@@ -172,16 +261,34 @@ class Session:
         self._ran = True
         plant_bus, ctrl_bus = self._open_buses()
         started, t_wall = datetime.datetime.now().astimezone().isoformat(), time.perf_counter()
-        ended, error = "error", None
         try:
-            self._open_logs_and_nodes(plant_bus, ctrl_bus)
-            ended = self._run_loop()
-        except BaseException as exc:
-            error = f"{type(exc).__name__}: {exc}"
+            self._logdir = logs.LogDir(self.log_dir)   # refused: nothing of ours was written
+        except BaseException:
+            self._close_buses()
             raise
-        finally:
-            self._shutdown(ended, error, started, time.perf_counter() - t_wall)
+        ended, error = "error", None
+        with _StopSignals() as self._signals:
+            try:
+                self._open_logs_and_nodes(plant_bus, ctrl_bus)
+                self._write_summary("running", None, started, 0.0)
+                ended = self._run_loop()
+            except KeyboardInterrupt as exc:          # Ctrl-C, or Stopped by a signal
+                ended = "interrupted"
+                error = f"stopped by {exc}" if isinstance(exc, Stopped) else "KeyboardInterrupt"
+            except Exception as exc:                  # a node, a log, the bus: stop safely
+                ended, error = "error", f"{type(exc).__name__}: {exc}"
+                self.traceback = traceback.format_exc()
+            finally:
+                self._signals.defer()
+                self._shutdown(ended, error, started, time.perf_counter() - t_wall)
         return self.summary
+
+    def _close_buses(self) -> None:
+        for bus in self._buses:
+            try:
+                bus.shutdown()
+            except Exception:             # a broken connection is closed as far as it goes
+                pass
 
     def _open_buses(self):
         """(plant bus, controller bus) of this node role; none left open on failure."""
@@ -189,48 +296,49 @@ class Session:
             plant_bus = self._open_bus() if self.node in ("all", "plant") else None
             ctrl_bus = self._open_bus() if self.node in ("all", "controller") else None
         except BaseException:
-            for bus in self._buses:
-                bus.shutdown()
+            self._close_buses()
             raise
         return plant_bus, ctrl_bus
 
     def _open_logs_and_nodes(self, plant_bus, ctrl_bus) -> None:
-        self.log_dir.mkdir(parents=True, exist_ok=True)
+        logdir = self._logdir
         if ctrl_bus is not None:          # the controller logs the bus
-            self._buslog = logs.BusLog(self.log_dir, self.bus_log_formats)
+            self._buslog = logs.BusLog(logdir, self.bus_log_formats,
+                                       plant_time=not self.realtime)
             self._closers.append(self._buslog.close)
         if plant_bus is not None:
-            table = logs.SignalTable(self.log_dir / "signals_plant.csv", PLANT_COLUMNS)
+            table = logs.SignalTable(logdir.path / "signals_plant.csv", PLANT_COLUMNS, logdir)
             self._closers.append(table.close)
             self.plant_node = self._make_plant_node(plant_bus, table)
         if ctrl_bus is not None:
-            table = logs.SignalTable(self.log_dir / "signals_controller.csv", CONTROLLER_COLUMNS)
+            table = logs.SignalTable(logdir.path / "signals_controller.csv",
+                                     CONTROLLER_COLUMNS, logdir)
             self._closers.append(table.close)
             self.ctrl = self._make_controller_node(ctrl_bus, table)
         self.clock = self._make_clock()
 
     def _run_loop(self) -> str:
-        """The loop with real-time priority (if asked) and without gc; Ctrl-C ends it."""
-        try:
-            with realtime_priority(self.rt_priority) as self.scheduling, \
-                    gc_paused(collect=self.realtime):
-                return self._loop()
-        except KeyboardInterrupt:
-            if self.ctrl is not None:
-                self.ctrl.interrupt()
-            return "interrupted"
+        """The loop with real-time priority (if asked) and without gc."""
+        with realtime_priority(self.rt_priority) as self.scheduling, \
+                gc_paused(collect=self.realtime):
+            return self._loop()
+
+    def _cycle(self, slot: int, late_ms: float = 0.0) -> None:
+        """One SYNC cycle: SYNC, the plant node's reply (in-process), the controller's act."""
+        if self._buslog is not None:
+            self._buslog.cycle(slot * self.Ts)
+        self.ctrl.send_sync(slot)
+        if self.plant_node is not None:
+            self.plant_node.poll_sync(self._wait)
+        self.ctrl.finish_cycle(self._wait, late_ms, self._stale)
+        self._slot = slot
 
     def _loop(self) -> str:
         if self.node == "plant":
             return self._loop_plant()
-        ctrl, plant_node = self.ctrl, self.plant_node
+        ctrl = self.ctrl
         clock, on_cycle = self.clock, self.on_cycle
-        # On an external bus (a python-can-remote server, SocketCAN) frames arrive some time
-        # after they were sent: the nodes wait for them, and in real time a reply of an earlier
-        # SYNC can still come in late.
         external = not self.spec.in_process
-        wait = (0.9 * self.Ts if self.realtime else LOCKSTEP_REPLY_TIMEOUT) if external else 0.0
-        stale = self.realtime and external
         if external:
             # A lockstep drive answers at once, so one wait of 2 s is silence; in real time a
             # busy machine can hold a process off for tens of ms, so allow DRIVE_LOST_S.
@@ -241,10 +349,7 @@ class Session:
             return "fault"
         for slot in clock:
             late_ms = lateness[clock.executed - 1] * 1e3 if lateness is not None else 0.0
-            ctrl.send_sync(slot)
-            if plant_node is not None:
-                plant_node.poll_sync(wait)
-            ctrl.finish_cycle(wait, late_ms, stale)
+            self._cycle(slot, late_ms)
             if on_cycle is not None:
                 on_cycle(slot, self)
             if ctrl.done:
@@ -263,10 +368,23 @@ class Session:
                     node.fault("sync_lost", f"no SYNC within {FIRST_SYNC_TIMEOUT:g} s")
                     return "fault"
                 node.heartbeat()
-        timeout = SYNC_TIMEOUT_CYCLES * self.Ts if self.realtime else LOCKSTEP_REPLY_TIMEOUT * 5
+        # The drive's own watchdog, on its own clock (not on SYNCs of the node it watches):
+        # while its power stage is on, SYNC silence of watchdog_cycles periods (real time) or of
+        # LOCKSTEP_REPLY_TIMEOUT (lockstep: the controller answers at once) faults it and its
+        # force ramps down on its own clock.
+        watchdog = (self.watchdog_cycles * self.Ts if self.realtime
+                    else LOCKSTEP_REPLY_TIMEOUT)
+        idle = SYNC_TIMEOUT_CYCLES * self.Ts if self.realtime else LOCKSTEP_REPLY_TIMEOUT * 5
+        last_sync, t_sync = node.syncs, time.monotonic()
         while node.nmt_state != NMT_STOPPED:
-            if node.poll(timeout) == 0:
-                node.fault("sync_lost", f"no frame for {timeout:g} s")
+            limit = watchdog if node.drive.powered else idle
+            node.poll(max(limit - (time.monotonic() - t_sync), 0.0))
+            now = time.monotonic()
+            if node.syncs != last_sync:
+                last_sync, t_sync = node.syncs, now
+            elif now - t_sync >= limit:
+                node.ramp_down("sync_lost", f"no SYNC for {limit:g} s (the drive's own clock)",
+                               self._pace)
                 return "fault"
             if self.on_cycle is not None:
                 self.on_cycle(node.syncs, self)
@@ -288,23 +406,70 @@ class Session:
     def _shutdown(self, ended: str, error, started: str, wall: float) -> None:
         """Stop the drive, close every file, write the summary (runs in ``finally``)."""
         try:
-            if self.ctrl is not None and self._buses:
-                # Tell a plant process that the run is over.
-                self.ctrl._send(self.protocol.encode_nmt(2, NODE_DRIVE))
-            if self.plant_node is not None and self.node == "all":
-                self.plant_node.poll()
-            if self._buslog is not None and self.ctrl is not None:
-                # The last replies (and frames still in flight from another process).
-                self._buslog.drain(self.ctrl.bus, 0.0 if self.spec.in_process else 0.2)
+            self._stop_drive(ended, error)
         finally:
             for close in self._closers:
-                close()
-            for bus in self._buses:
-                bus.shutdown()
-            if self.log_dir.is_dir():
-                self.summary = self._summary(ended, error, started, wall)
-                name = "summary_plant.json" if self.node == "plant" else "summary.json"
-                logs.write_summary(self.log_dir / name, self.summary)
+                try:
+                    close()
+                except OSError as exc:    # disk full at the last flush: say so
+                    error = error or f"{type(exc).__name__}: {exc}"
+                    ended = "error" if ended == "completed" else ended
+            self._close_buses()
+            self._write_summary(ended, error, started, wall)
+            self._logdir.unlock()
+
+    def _stop_drive(self, ended: str, error) -> None:
+        """The stop sequence of the module docstring; what it achieved goes to ``shutdown``."""
+        ctrl, plant = self.ctrl, self.plant_node
+        steps = []
+        if ctrl is not None:
+            try:
+                if not ctrl.done:         # the run ended outside the controller's own stop
+                    kind = {"interrupted": "signal", "error": "internal"}.get(ended)
+                    ctrl.stop_now(ended, kind, error or "")
+                    self._stop_cycles()
+                    steps.append("quick stop")
+                ctrl._send(self.protocol.encode_nmt(2, NODE_DRIVE))   # the run is over
+                steps.append("NMT stop")
+                if plant is not None and self.node == "all":
+                    plant.poll()
+            except Exception as exc:      # the bus itself failed: the drive's own clock is left
+                steps.append(f"controller could not finish: {type(exc).__name__}: {exc}")
+        if plant is not None and plant.drive.powered:
+            why = {"interrupted": "signal", "error": "internal"}.get(ended, "sync_lost")
+            plant.ramp_down(why, "the controller did not bring the drive down", self._pace)
+            steps.append("drive ramped down on its own clock")
+        if self._buslog is not None and ctrl is not None:
+            try:                          # the last replies (and frames still in flight)
+                self._buslog.drain(ctrl.bus, 0.0 if self.spec.in_process else 0.2)
+            except Exception as exc:
+                steps.append(f"bus log not drained: {exc}")
+        self.shutdown = {"steps": steps,
+                         "controller_confirmed_off": ctrl.confirmed_off if ctrl else None,
+                         "drive_off": (not plant.drive.powered) if plant else None,
+                         "drive_state": plant.drive.state.name if plant else
+                         (ctrl.drive_state.name if ctrl else None),
+                         "force_setpoint_N": plant.drive.setpoint if plant else None,
+                         "signals": list(self._signals.received) if self._signals else []}
+
+    def _stop_cycles(self) -> None:
+        """SYNC cycles (paced at Ts in real time) until the controller's stop phase is done."""
+        ctrl, slot = self.ctrl, self._slot + 1
+        for _ in range(STOP_CYCLES):
+            if ctrl.done:
+                return
+            if self._pace:
+                time.sleep(self._pace)
+            self._cycle(slot)
+            slot += 1
+
+    def _write_summary(self, ended: str, error, started: str, wall: float) -> None:
+        self.summary = self._summary(ended, error, started, wall)
+        name = "summary_plant.json" if self.node == "plant" else "summary.json"
+        try:
+            logs.write_summary(self.log_dir / name, self.summary)
+        except OSError as exc:            # e.g. disk full: the caller still gets the summary
+            self.summary["summary_write_error"] = f"{type(exc).__name__}: {exc}"
 
     def _summary(self, ended: str, error, started: str, wall: float) -> dict:
         plant, ctrl = self.plant_node, self.ctrl
@@ -316,10 +481,15 @@ class Session:
             ended = "fault"
         if plant is not None and plant.ended == "diverged" and ended != "interrupted":
             ended = "diverged"
-        ticks = ctrl.ticks if ctrl is not None else plant.ticks
+        if ctrl is not None:
+            ticks = ctrl.ticks
+        else:
+            ticks = plant.ticks if plant is not None else 0
         summary = {
             "ended": ended,
             "error": error,
+            "traceback": self.traceback,
+            "shutdown": self.shutdown,
             "started": started,
             "wall_time_s": wall,
             "config": self._config(),
@@ -328,11 +498,13 @@ class Session:
             "sim_time_s": ticks * self.Ts,
             "faults": faults,
             "fault_counts": self._fault_counts(),
-            "timing": self.clock.stats() if self.clock is not None else None,
+            "timing": (self.clock.stats() if self.clock is not None and ended != "running"
+                       else None),
             "scheduling": self.scheduling,
             "ticks_per_s": ticks / wall if wall > 0 else None,
             "files": sorted({p.name for p in self.log_dir.iterdir()
-                             if p.is_file() and not p.name.endswith(".tmp")}
+                             if p.is_file() and not p.name.endswith(".tmp")
+                             and p.name != logs.LOCK_NAME}
                             | {"summary_plant.json" if self.node == "plant" else "summary.json"}),
         }
         if plant is not None:
@@ -341,6 +513,8 @@ class Session:
             summary["controller"] = ctrl.summary()
         if self._buslog is not None:
             summary["bus_frames_logged"] = self._buslog.frames
+            if self._buslog.failed:
+                summary["bus_log_error"] = self._buslog.failed
         return summary
 
     def _fault_counts(self) -> dict:
@@ -363,8 +537,20 @@ class Session:
                   "watchdog_cycles": self.watchdog_cycles,
                   "sensor_loss_cycles": self.sensor_loss_cycles}
         if self.rig_path is not None:
-            data = Path(self.rig_path).read_bytes()
             config["rig"] = str(self.rig_path)
-            config["rig_sha256"] = hashlib.sha256(data).hexdigest()
+            config["rig_sha256"] = self.rig_sha256         # taken when the run was set up
         config.update(self.describe)
         return config
+
+
+def whole_ticks(duration: float, Ts: float) -> int:
+    """duration / Ts if it is a whole number (within 1e-9) and at most MAX_TICKS."""
+    n = duration / Ts
+    if n > MAX_TICKS:
+        raise ValueError(f"--duration {duration:g} s at --Ts {Ts:g} s is {n:.3g} ticks; at most "
+                         f"{MAX_TICKS} ({MAX_TICKS * Ts:g} s at this Ts)")
+    k = round(n)
+    if k < 1 or abs(n - k) > 1e-9 * max(1.0, n):
+        raise ValueError(f"--duration {duration:g} s must be a whole number of sample times "
+                         f"--Ts {Ts:g} s (e.g. {max(k, 1) * Ts:g})")
+    return int(k)

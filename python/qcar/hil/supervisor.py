@@ -16,7 +16,8 @@ from dataclasses import asdict, dataclass
 
 from .protocol import COUNTER_MOD
 
-__all__ = ["Fault", "CommandSupervisor", "SensorMonitor", "FAULT_CODES", "MAX_COUNTER_DELTA"]
+__all__ = ["Fault", "CommandSupervisor", "SensorMonitor", "RejectBudget", "FAULT_CODES",
+           "MAX_COUNTER_DELTA"]
 
 # Emergency error codes (CiA 301 / 402 where one exists, 0xFFxx manufacturer-specific).
 FAULT_CODES = {
@@ -32,6 +33,14 @@ FAULT_CODES = {
     "drive_lost": 0x8130,        # no status of the drive any more
     "diverged": 0xFF01,          # plant left its valid range
     "enable_timeout": 0xFF02,    # the drive did not reach "operation enabled"
+    "nmt": 0xFF03,               # NMT left "operational" while the power stage was on
+    "output_range": 0xFF04,      # controller output not finite or beyond the force limit
+    "status_invalid": 0xFF05,    # a drive status with a statusword of no CiA 402 state
+    "frames_rejected": 0xFF06,   # more rejected frames than the budget allows
+    "gate": 0xFF07,              # enable refused: no announcement of the verified certificate
+    "internal": 0x6100,          # internal software error (an exception in a node)
+    "io": 0x6100,                # a log could not be written (disk full, I/O error)
+    "signal": 0xFF08,            # SIGINT / SIGTERM / SIGHUP
 }
 ERROR_REGISTER = {0x8: 0x10, 0x7: 0x01, 0x9: 0x01, 0xF: 0x80}   # by first nibble of the code
 
@@ -40,6 +49,30 @@ MAX_COUNTER_DELTA = 2
 
 # Reasons a frame is rejected, as counted in the summary.
 REJECT_KINDS = ("unknown_id", "dlc", "crc", "alive", "range")
+
+# Rejected-frame budget (a leaky bucket): a fault once more than REJECT_BURST frames were
+# rejected with REJECT_LEAK forgiven per cycle, i.e. a burst of 20, or more than one rejected
+# frame every 20 cycles for long. Rare bad frames are counted and dropped; a node that floods
+# the bus with them (or a rogue SYNC every cycle) faults the run instead of passing silently.
+REJECT_BURST = 20.0
+REJECT_LEAK = 0.05
+
+
+class RejectBudget:
+    """Counts rejected frames against the budget above; :meth:`reject` says when it is spent."""
+
+    def __init__(self, burst: float = REJECT_BURST, leak: float = REJECT_LEAK):
+        self.burst, self.leak, self.level = float(burst), float(leak), 0.0
+
+    def reject(self) -> bool:
+        """One more rejected frame; True when the budget is exceeded."""
+        self.level += 1.0
+        return self.level > self.burst
+
+    def cycle(self) -> None:
+        """One cycle passed."""
+        level = self.level - self.leak
+        self.level = level if level > 0.0 else 0.0
 
 
 def error_register(code: int) -> int:
@@ -79,20 +112,24 @@ class CommandSupervisor:
         self._last_alive: int | None = None
         self._valid_this_cycle = False
         self._silent = 0                  # consecutive cycles without a valid command
+        self.budget = RejectBudget()
+        self.over_budget = False          # set once the rejected frames exceeded the budget
 
     def reject(self, kind: str) -> None:
         """Count a frame rejected by the decoder (unknown_id, dlc, crc, range)."""
         self.rejected[kind] += 1
+        if self.budget.reject():
+            self.over_budget = True
 
     def check_command(self, alive: int, target: float) -> bool:
         """True if a decoded, CRC-checked command may be latched; counts it otherwise."""
         if self._last_alive is not None:
             delta = (alive - self._last_alive) % COUNTER_MOD
             if not 1 <= delta <= MAX_COUNTER_DELTA:   # 0: repeated; > 2: stale or replayed
-                self.rejected["alive"] += 1
+                self.reject("alive")
                 return False
         if not -self.force_limit <= target <= self.force_limit:
-            self.rejected["range"] += 1
+            self.reject("range")
             return False
         self._last_alive = alive
         self._valid_this_cycle = True
@@ -100,7 +137,8 @@ class CommandSupervisor:
         return True
 
     def end_cycle(self) -> bool:
-        """Close a SYNC cycle; True when the watchdog expires (N cycles without a command)."""
+        """Close a cycle; True when the watchdog expires (N cycles without a command)."""
+        self.budget.cycle()
         if self._valid_this_cycle:
             self._valid_this_cycle = False
             self._silent = 0
