@@ -48,6 +48,11 @@ def test_state_space_controller_file(tmp_path):
     (["--mass", "5000"], "the plant (--rig, --mass, --road, --Ts, --dt): the strut cannot hold"),
     (["--controller", "rig/controllers/example_ss.toml", "--Ts", "0.002"],
      "--controller: rig/controllers/example_ss.toml: the controller's sample time"),
+    # issue 13 items 7, 8: bounded, and no silent rounding (qcar simulate refuses it too)
+    (["--duration", "1e7"], "--duration 1e+07 s at --Ts 0.001 s is 1e+10 ticks; at most 10000000"),
+    (["--duration", "0.0015"], "--duration 0.0015 s must be a whole number of sample times"),
+    # issue 12 item 2: a stop ramp that would never end
+    (["--ramp-rate", "1e-300"], "--ramp-rate 1e-300 N/s: the stop ramp from the force limit"),
 ])
 def test_bad_input_names_the_option_and_writes_nothing(tmp_path, capsys, extra, says):
     log_dir = tmp_path / "logs"
@@ -87,3 +92,20 @@ def test_unreachable_remote_bus_writes_nothing(tmp_path, capsys):
     assert main([*BASE, "--bus", spec, "--node", "controller", "--log-dir", str(log_dir)]) == 2
     assert "cannot open the bus" in capsys.readouterr().err
     assert not log_dir.exists()
+
+
+def test_seed_and_default_road_mean_what_they_mean_in_qcar_simulate(tmp_path):
+    """issue 13 item 10: --seed is the road seed (1), --noise-seed the sensor noise (0), and the
+    default road is ISO 8608 class C, as in qcar simulate."""
+    from qcar.cli import build_parser
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args = parser.parse_args(["--controller", "passive", "--log-dir", "x"])
+    assert (args.road, args.road_seed, args.seed) == ("iso8608:C", 1, 0)
+    assert parser.parse_args(["--controller", "passive", "--log-dir", "x", "--seed", "7",
+                              "--noise-seed", "3"]).road_seed == 7
+    sim = build_parser().parse_args(["simulate"])
+    assert (sim.seed, sim.noise_seed, sim.road) == (args.road_seed, args.seed, None)
+    assert main([*BASE, "--seed", "7", "--log-dir", str(tmp_path)]) == 0
+    config = json.loads((tmp_path / "summary.json").read_text())["config"]
+    assert (config["road"], config["road_seed"], config["seed"]) == ("iso8608:C", 7, 0)

@@ -77,18 +77,22 @@ def test_an_overrun_at_the_end_does_not_run_past_the_last_slot():
 
 def test_real_clock_counts_an_injected_sleep_as_skipped_slots():
     # The injected sleep lasts at least 6 periods, so at least 5 slots must be skipped
-    # whatever the machine's load (a lower bound only: no timing threshold).
+    # whatever the machine's load (a lower bound only: no timing threshold). The sleep goes
+    # into the first slot executed from 20 on, and the clock has slots to spare, so neither a
+    # loaded machine (which may skip slots before it) nor the end of the clock changes that.
     Ts = 1e-3
-    clock = RealtimeClock(Ts, 60)
-    executed = []
+    clock = RealtimeClock(Ts, 100_000)
+    executed, slept_at = [], None
     for k in clock:
         executed.append(k)
-        if k == 20:
+        if slept_at is not None:
+            break                                                # the slot after the sleep
+        if k >= 20:
+            slept_at, skipped_before = k, clock.skipped
             time.sleep(6 * Ts)
-    assert clock.skipped >= 5
-    assert len(executed) + clock.skipped == 60
+    assert clock.skipped - skipped_before >= 5
     assert executed == sorted(set(executed))                     # each slot at most once
-    assert executed[21] >= 26                                    # resumed on the current slot
+    assert executed[-1] >= slept_at + 6                          # resumed on the current slot
 
 
 def test_lockstep_clock_yields_every_slot():

@@ -32,6 +32,7 @@ BUS_FORMS = ('"local"', '"local:<channel>"', '"virtual"', '"virtual:<channel>"',
 IN_PROCESS = ("local", "virtual")   # interfaces whose nodes must all live in one process
 _REMOTE_URL = re.compile(r"^wss?://[^/:]+:\d{1,5}/?.*$")
 _private_channels = itertools.count()
+CONNECT_TIMEOUT = 5.0               # [s] a remote server that does not answer: refused after this
 
 
 class BusSpecError(ValueError):
@@ -62,13 +63,13 @@ class BusSpec:
             if self.interface == "virtual":
                 return can.Bus(interface="virtual", channel=self.channel)
             if self.interface == "remote":
-                bus = can.Bus(interface="remote", channel=self.channel)
+                bus = _open_remote(self.channel)
                 # python-can-remote's client leaves Nagle's algorithm on: small frames would
                 # wait for the ACK of the previous one. A control loop needs them out at once.
                 bus.socket.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
                 return bus
             return can.Bus(interface=self.interface, channel=self.channel)
-        except (OSError, can.CanError, ValueError, ImportError) as exc:
+        except (OSError, can.CanError, ValueError, ImportError, AssertionError) as exc:
             hint = ""
             if self.interface == "remote":
                 hint = (" (is a python-can-remote server running there? e.g. "
@@ -77,6 +78,22 @@ class BusSpec:
                 hint = (" (does this kernel have SocketCAN? `ip link add dev vcan0 type vcan; "
                         "ip link set up vcan0`)")
             raise BusSpecError(f"--bus {self.text!r}: cannot open the bus: {exc}{hint}") from exc
+
+
+def _open_remote(url: str) -> can.BusABC:
+    """A python-can-remote client, its connect and handshake bounded by CONNECT_TIMEOUT.
+
+    The client (an http.client connection and a websocket handshake) takes the default socket
+    timeout, which is "none": a listener that accepts but never answers would hang the run.
+    """
+    previous = socket.getdefaulttimeout()
+    socket.setdefaulttimeout(CONNECT_TIMEOUT)
+    try:
+        bus = can.Bus(interface="remote", channel=url)
+    finally:
+        socket.setdefaulttimeout(previous)
+    bus.socket.settimeout(None)        # connected: the run's own timeouts take over
+    return bus
 
 
 def parse_bus_spec(text: str) -> BusSpec:

@@ -86,7 +86,8 @@ class LogDir:
 
 
 def _guarded(method):
-    """A writer method that raises LogWriteError on its first failure and is a no-op after."""
+    """A writer method that raises LogWriteError on its first failure and is a no-op after;
+    with the writer's ``quiet`` set (the stop sequence) it records the failure without raising."""
     def guarded(self, *args):
         if self.failed is not None:
             return None
@@ -94,8 +95,21 @@ def _guarded(method):
             return method(self, *args)
         except (OSError, ValueError) as exc:        # ValueError: I/O on a closed file
             self.failed = f"{self.name}: {exc}"
-            raise LogWriteError(errno.EIO, self.failed) from exc
+            if not self.quiet:
+                raise LogWriteError(errno.EIO, self.failed) from exc
+            return None
     return guarded
+
+
+def trim_partial_line(path) -> None:
+    """Cut a text log after its last complete line (a write that failed may leave half a line)."""
+    with open(path, "rb+") as f:
+        size = f.seek(0, os.SEEK_END)
+        f.seek(max(0, size - 4096))
+        tail = f.read()
+        keep = size - len(tail) + tail.rfind(b"\n") + 1 if b"\n" in tail else 0
+        if keep < size:
+            f.truncate(keep)
 
 
 class CandumpWriter(can.CanutilsLogWriter):
@@ -141,6 +155,7 @@ class BusLog:
             log_dir = LogDir(log_dir)
         self.frames = 0
         self.failed: str | None = None
+        self.quiet = False
         self.plant_time = bool(plant_time)
         self._t, self._n = 0.0, 0
         self._writers = [CandumpWriter(log_dir.create("bus.log"), channel=_LOG_CHANNEL)]
@@ -186,6 +201,10 @@ class BusLog:
                 writer.stop()           # flushes and closes
             except (OSError, ValueError) as exc:
                 errors.append(str(exc))
+        if self.failed or errors:       # what is there stays readable: whole lines only
+            for path in self.paths:
+                if path.suffix != ".blf":
+                    trim_partial_line(path)
         if errors and self.failed is None:
             self.failed = f"{self.name}: {'; '.join(errors)}"
             raise LogWriteError(errno.EIO, self.failed)
@@ -205,6 +224,7 @@ class SignalTable:
         self.columns = tuple(columns)
         self.rows = 0
         self.failed: str | None = None
+        self.quiet = False
         # %.17g: the CSV holds the exact doubles, so a run can be replayed from its files.
         self._format = ",".join(["%.17g"] * len(columns)) + "\n"
         if log_dir is not None:
@@ -228,6 +248,9 @@ class SignalTable:
                 if self.failed is None:
                     self.failed = f"{self.name}: {exc}"
                     raise LogWriteError(errno.EIO, self.failed) from exc
+            finally:
+                if self.failed:
+                    trim_partial_line(self.path)
 
     def as_array(self) -> np.ndarray:
         """The rows written so far, read back (for tests and reports)."""

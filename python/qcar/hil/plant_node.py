@@ -17,9 +17,9 @@ supervisor's budget fault the drive.
 Whatever the bus does, the drive ends with its power stage off:
 
 * NMT stop or pre-operational while the power stage is on faults the drive (its force ramps to
-  zero); a drive that is not off keeps running its cycle and reporting its status in any NMT
-  state, and commands that only lower the state (quick stop, disable voltage) are obeyed in any
-  NMT state: NMT can never switch off the quick-stop path.
+  zero); once the run started the drive keeps its cycle and its status in any NMT state, and
+  commands that only lower the state (quick stop, disable voltage) are obeyed in any NMT state:
+  NMT can never switch off the quick-stop path.
 * The E-stop latches (see :mod:`qcar.hil.drive`); a frame on the E-stop's ID that fails
   validation (e.g. a DLC of 2) counts as an E-stop: an unreadable stop button is a pressed one.
 * :meth:`PlantNode.ramp_down` runs the drive's cycle on its own clock (no SYNC needed): the plant
@@ -34,13 +34,15 @@ import operator
 import time
 
 from .drive import CW_DISABLE_VOLTAGE, Command, Drive, command_of
-from .protocol import COUNTER_MOD, FrameError, NODE_DRIVE, Protocol
+from .protocol import COUNTER_MOD, FrameError, NODE_DRIVE, SYNC_COUNTER_MAX, Protocol
 from .supervisor import FAULT_CODES, CommandSupervisor, Fault, error_register
 
 __all__ = ["PlantNode", "PLANT_COLUMNS", "NMT_PRE_OPERATIONAL", "NMT_OPERATIONAL"]
 
 NMT_BOOT_UP, NMT_STOPPED, NMT_OPERATIONAL, NMT_PRE_OPERATIONAL = 0, 4, 5, 127
 _LOWERING = (Command.QUICK_STOP, Command.DISABLE_VOLTAGE)   # obeyed in any NMT state
+SYNC_JUMP_MAX = SYNC_COUNTER_MAX // 2   # a SYNC counter may skip ahead by up to this
+SYNC_RESYNC = 2                 # out-of-sequence SYNCs in a row before the next one is taken
 HEARTBEAT_CYCLES = 100          # heartbeat period in SYNC cycles (100 ms at 1 kHz)
 _STATE_KEYS = ("z_C", "z_C_dot", "phi", "phi_dot", "F_act", "z_R", "F_tyre")
 PLANT_COLUMNS = (("k", "t", "y_acc", "y_phi", "y_vel", "F_set") + _STATE_KEYS
@@ -71,6 +73,8 @@ class PlantNode:
         self._send = bus.send
         self._force_limit = protocol.force_range[1]
         self.estop_active = False     # the E-stop input as the last E-stop frame gave it
+        self._last_sync: int | None = None
+        self._sync_rejects = 0
         self.required_digest = required_digest
         self.announced: bytes | None = None   # certificate digest the controller announced
         drive.enable_allowed = required_digest is None
@@ -163,12 +167,28 @@ class PlantNode:
     # ------------------------------------------------------------------ the cycle
 
     def _on_sync(self, v: dict) -> None:
+        # The SYNC counter must move forward (by more than 1 where a real-time clock skipped
+        # slots): a repeated or backward counter is another node's SYNC, which would make the
+        # plant tick faster than the controller's cycle. After SYNC_RESYNC such SYNCs in a row
+        # the next one is taken as the sequence (a rogue cannot starve the drive of cycles);
+        # every rejected one counts against the rejected-frame budget.
+        counter, last = v["SyncCounter"], self._last_sync
+        if (last is not None and self._sync_rejects < SYNC_RESYNC
+                and not 1 <= (counter - last) % SYNC_COUNTER_MAX <= SYNC_JUMP_MAX):
+            self._sync_rejects += 1
+            self.supervisor.reject("sync")
+            return
+        self._last_sync, self._sync_rejects = counter, 0
         self.syncs += 1
         self.cycle()
 
     def cycle(self) -> None:
-        """One drive cycle (on a SYNC, or on the drive's own clock in :meth:`ramp_down`)."""
-        if self.nmt_state != NMT_OPERATIONAL and not self.drive.powered:
+        """One drive cycle (on a SYNC, or on the drive's own clock in :meth:`ramp_down`).
+
+        Before the run (the plant at rest) only in NMT operational; once the plant runs, in any
+        NMT state: the rig does not stop moving, and the drive keeps reporting it.
+        """
+        if self.nmt_state != NMT_OPERATIONAL and not (self.running or self.drive.powered):
             return
         if self.supervisor.over_budget:
             self.fault("frames_rejected", f"{sum(self.supervisor.rejected.values())} frames "

@@ -189,6 +189,7 @@ class Session:
         self._build_models()             # bad mass, road or controller: an error before any file
         self._buses = []
         self._closers = []
+        self._writers = []
         self._buslog = None
 
     # ------------------------------------------------------------------ set-up
@@ -306,14 +307,17 @@ class Session:
             self._buslog = logs.BusLog(logdir, self.bus_log_formats,
                                        plant_time=not self.realtime)
             self._closers.append(self._buslog.close)
+            self._writers.append(self._buslog)
         if plant_bus is not None:
             table = logs.SignalTable(logdir.path / "signals_plant.csv", PLANT_COLUMNS, logdir)
             self._closers.append(table.close)
+            self._writers.append(table)
             self.plant_node = self._make_plant_node(plant_bus, table)
         if ctrl_bus is not None:
             table = logs.SignalTable(logdir.path / "signals_controller.csv",
                                      CONTROLLER_COLUMNS, logdir)
             self._closers.append(table.close)
+            self._writers.append(table)
             self.ctrl = self._make_controller_node(ctrl_bus, table)
         self.clock = self._make_clock()
 
@@ -422,6 +426,8 @@ class Session:
         """The stop sequence of the module docstring; what it achieved goes to ``shutdown``."""
         ctrl, plant = self.ctrl, self.plant_node
         steps = []
+        for writer in self._writers:      # a log that fails now must not cut the stop short
+            writer.quiet = True
         if ctrl is not None:
             try:
                 if not ctrl.done:         # the run ended outside the controller's own stop

@@ -48,7 +48,7 @@ ERROR_REGISTER = {0x8: 0x10, 0x7: 0x01, 0x9: 0x01, 0xF: 0x80}   # by first nibbl
 MAX_COUNTER_DELTA = 2
 
 # Reasons a frame is rejected, as counted in the summary.
-REJECT_KINDS = ("unknown_id", "dlc", "crc", "alive", "range")
+REJECT_KINDS = ("unknown_id", "dlc", "crc", "alive", "range", "sync")
 
 # Rejected-frame budget (a leaky bucket): a fault once more than REJECT_BURST frames were
 # rejected with REJECT_LEAK forgiven per cycle, i.e. a burst of 20, or more than one rejected
