@@ -17,6 +17,7 @@ import time
 import can
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
 
 import qcar
 from qcar.hil.cli import main
@@ -417,3 +418,114 @@ def test_split_run_with_the_same_verified_certificate_on_both_sides_runs(tmp_pat
     assert plant["ended"] == ctrl["ended"] == "completed"
     assert plant["plant"]["gate"]["announced_digest"] == "02" * 8
     assert any(name == "Gate_Certificate" for name, _ in frames(tmp_path / "ctrl"))
+
+
+# ---------------------------------------------------------------- the property
+
+MARK = 1777.0      # [N] the target of every invalid frame: off the controller's 0.3 N grid
+
+
+def _invalid(kind):
+    def make(rogue):
+        msg = command(rogue, 0x0F, MARK)
+        if kind == "crc":
+            msg.data[0] ^= 0x5A
+        elif kind == "alive":
+            msg = rogue.proto.encode_command(rogue.last_command.data[1], 0x0F, MARK)
+        elif kind == "dlc":
+            msg = can.Message(arbitration_id=0x201, data=msg.data[:5], is_extended_id=False)
+        elif kind == "range":                               # 25 kN: beyond the DBC range
+            data = bytearray(msg.data)
+            data[4:8] = (25_000_000).to_bytes(4, "little", signed=True)
+            data[0] = e2e_crc(0x201, data)
+            msg = can.Message(arbitration_id=0x201, data=data, is_extended_id=False)
+        return [msg]
+    return make
+
+
+def _silence(n):
+    def make(rogue):
+        ctrl = rogue.session.ctrl
+        send, left = ctrl._send, [n]
+
+        def dropping(msg):
+            if msg.arbitration_id == 0x201 and left[0] > 0:
+                left[0] -= 1
+                return None
+            return send(msg)
+        ctrl._send = dropping
+        return []
+    return make
+
+
+def _raise(exc):
+    def make(rogue):
+        raise exc
+    return make
+
+
+def _signal(rogue):
+    os.kill(os.getpid(), signal.SIGTERM)        # a real signal: the run's handler gets it
+    return []
+
+
+EVENTS = {
+    **{f"invalid_{k}": _invalid(k) for k in ("crc", "alive", "dlc", "range")},
+    "valid_command": lambda r: [command(r, 0x0F, 333.0)],
+    "valid_quick_stop": lambda r: [command(r, 0x02, 0.0)],
+    "valid_fault_reset": lambda r: [command(r, 0x80, 0.0)],
+    "nmt_start": lambda r: [r.proto.encode_nmt(1, 0)],
+    "nmt_stop": lambda r: [r.proto.encode_nmt(2, 1)],
+    "nmt_preop": lambda r: [r.proto.encode_nmt(128, 0)],
+    "estop": lambda r: [r.proto.encode_estop(True)],
+    "estop_clear": lambda r: [r.proto.encode_estop(False)],
+    "estop_dlc2": lambda r: [can.Message(arbitration_id=1, data=b"\x00\x00",
+                                         is_extended_id=False)],
+    "bad_status": lambda r: [can.Message(arbitration_id=0x181, data=bytes([1] + [0] * 7),
+                                         is_extended_id=False)],
+    "rogue_sync": lambda r: [r.proto.encode_sync(99)],
+    "silence_3": _silence(3),
+    "silence_9": _silence(9),
+    "signal": _signal,
+    "exception": _raise(RuntimeError("injected")),
+    "ctrl_c": _raise(KeyboardInterrupt()),
+}
+ESTOPS = ("estop", "estop_dlc2")
+
+
+class _Player(Rogue):
+    def __call__(self, slot, session):
+        self.session = session
+        super().__call__(slot, session)
+
+
+@settings(max_examples=25, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(events=st.dictionaries(st.integers(5, 290), st.sampled_from(sorted(EVENTS)),
+                              min_size=1, max_size=12))
+def test_whatever_the_bus_does_the_run_ends_disabled_at_zero_force_never_following_a_bad_frame(
+        make_session, events):
+    spec = f"local:property-{id(events)}"
+    player = _Player(spec, {slot: EVENTS[name] for slot, name in events.items()})
+    session = make_session(bus=spec, on_cycle=player, duration=0.3, ramp_rate=50_000.0)
+    try:
+        summary = session.run()
+    finally:
+        player.close()
+    # Whenever and however the run ended: the drive is not enabled and its force is zero.
+    shutdown = summary["shutdown"]
+    assert shutdown["drive_off"] is True and shutdown["force_setpoint_N"] == 0.0, (events, shutdown)
+    assert State[summary["plant"]["drive_state"]] in OFF
+    assert summary["ended"] in ("completed", "fault", "interrupted", "error", "diverged")
+    # The drive never followed a frame that failed validation, nor exceeded the rig's limit.
+    plant = read_csv(session.log_dir / "signals_plant.csv")
+    if plant["F_set"].size:
+        assert not np.any(plant["F_set"] == MARK)
+        assert np.all(np.abs(plant["F_set"]) <= session.force_limit)
+    # After an E-stop the force ramps to zero and stays there (the latch holds).
+    estops = [f["tick"] for f in summary["faults"] if f["kind"] == "estop" and f["node"] == "drive"]
+    if estops:
+        k = estops[0]
+        ramp_cycles = int(np.ceil(session.force_limit / (session.ramp_rate * session.Ts))) + 1
+        assert np.all(plant["F_set"][k + ramp_cycles:] == 0.0)
+    assert json.loads((session.log_dir / "summary.json").read_text())["ended"] == summary["ended"]

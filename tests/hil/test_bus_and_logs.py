@@ -151,3 +151,23 @@ def test_the_fast_candump_writer_writes_python_cans_lines(tmp_path):
     lines = (tmp_path / "ours.log").read_text().splitlines()
     assert len(lines) == 300
     assert lines == (tmp_path / "theirs.log").read_text().splitlines()
+
+
+def test_lockstep_bus_log_carries_plant_time_and_realtime_the_real_clock(make_session):
+    """issue 13 item 5: lockstep logs in plant time (monotonic, one SYNC per Ts), real-time logs
+    with the real clock."""
+    import time
+    lock = make_session(duration=0.5, bus_log=("log", "asc"))
+    lock.run()
+    for name in ("bus.log", "bus.asc"):
+        frames = list(can.LogReader(str(lock.log_dir / name)))
+        t = np.array([m.timestamp for m in frames])
+        assert np.all(np.diff(t) >= 0), name
+        syncs = np.array([m.timestamp for m in frames if m.arbitration_id == 0x80])
+        assert np.allclose(np.diff(syncs), 1e-3, atol=2e-6), name    # plant seconds
+        assert syncs[-1] - syncs[0] == pytest.approx(1e-3 * (len(syncs) - 1), abs=1e-5)
+    t0 = time.time()
+    rt = make_session(duration=0.1, realtime=True)
+    rt.run()
+    t = np.array([m.timestamp for m in can.LogReader(str(rt.log_dir / "bus.log"))])
+    assert np.all(np.diff(t) >= 0) and t0 <= t[0] and t[-1] <= time.time()

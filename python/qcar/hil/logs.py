@@ -157,7 +157,7 @@ class BusLog:
         self.failed: str | None = None
         self.quiet = False
         self.plant_time = bool(plant_time)
-        self._t, self._n = 0.0, 0
+        self._t, self._n, self._last = 0.0, 0, 0.0
         self._writers = [CandumpWriter(log_dir.create("bus.log"), channel=_LOG_CHANNEL)]
         if "asc" in formats:
             self._writers.append(can.ASCWriter(log_dir.create("bus.asc")))
@@ -174,8 +174,8 @@ class BusLog:
     def write(self, msg: can.Message) -> None:
         """Log one frame (received, or sent by the logging node: then ``is_rx`` is False)."""
         msg.channel = None              # the writers' default channel, not the bus's name
-        if self.plant_time:
-            msg.timestamp = self._t + min(self._n, 999) * 1e-6
+        if self.plant_time:             # never before the frame logged last
+            self._last = msg.timestamp = max(self._t + min(self._n, 999) * 1e-6, self._last)
             self._n += 1
         else:
             msg.timestamp = time.time()
