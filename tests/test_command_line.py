@@ -90,7 +90,8 @@ def test_demo_runs_the_whole_flow(capsys, tmp_path):
     assert code == 0
     assert "robustly stable; wrote" in text
     cert = json.loads((out / "certificate.json").read_text())
-    assert cert["robustly_stable"] and cert["mu_upper_peak"] < 1
+    result = cert["claims"]["result"]  # a signed certificate (qcar.certificate)
+    assert result["robustly_stable"] and result["mu_upper_peak"] < 1
     summary = json.loads((out / "hil" / "summary.json").read_text())
     assert summary["ended"] == "completed" and summary["gate"]["checked"]
     assert (out / "hil" / "bus.log").stat().st_size > 10_000
