@@ -529,3 +529,28 @@ def test_whatever_the_bus_does_the_run_ends_disabled_at_zero_force_never_followi
         ramp_cycles = int(np.ceil(session.force_limit / (session.ramp_rate * session.Ts))) + 1
         assert np.all(plant["F_set"][k + ramp_cycles:] == 0.0)
     assert json.loads((session.log_dir / "summary.json").read_text())["ended"] == summary["ended"]
+
+
+# ---------------------------------------------------------------- gate: what the drive sees
+
+@pytest.mark.parametrize("gain, ended", [(-3000.0, "completed"), (-3001.0, "fault")])
+def test_the_drive_checks_commands_against_the_certified_law(make_session, gain, ended):
+    """The drive knows the readings it sent: a controller running another gain than the
+    certified R = -3000 (here by 1 N s/m, a few mN of force) is caught on its first command that differs."""
+    gate = GateDecision(True, False, "cert.json", "certified (test)", gain=-3000.0)
+    session = make_session(gate=gate, controller=qcar.controllers.VelocityFeedback(gain))
+    summary = session.run()
+    assert summary["ended"] == ended
+    rejected = summary["fault_counts"]["commands_rejected"]["law"]
+    if ended == "completed":
+        assert rejected == 0 and summary["faults"] == []
+    else:
+        assert rejected >= 1 and ("law", "drive") in {(f["kind"], f["node"])
+                                                      for f in summary["faults"]}
+        # Only commands bit-identical to the certified law's ever acted (below the 1 mN
+        # resolution the two gains give the same frame).
+        plant = read_csv(session.log_dir / "signals_plant.csv")
+        f, v = plant["F_set"], plant["y_vel"]
+        for k in np.flatnonzero(f):
+            assert f[k] == PROTO.quantise_force(-3000.0 * v[k - 1])
+        assert_ends_safe(session.log_dir, summary, State.FAULT)

@@ -34,6 +34,7 @@ class GateDecision:
     certificate: str | None
     note: str
     announce: bytes | None = None     # 8 bytes of the claims digest, sent / required on the bus
+    gain: float | None = None         # the certified gain: the drive checks commands against it
     verified: tuple = ()              # what the gate checked, one line each
 
     def as_dict(self) -> dict:
@@ -76,4 +77,4 @@ def decide(certificate: str | Path | None, no_gate: bool, run=None, rig_path=Non
                         f"[{unc['mass_range'][0]:g}, {unc['mass_range'][1]:g}] kg",
                         announce=claims_digest({k: v for k, v in claims.items()
                                                 if k != "signed_by"})[:8],
-                        verified=verified)
+                        verified=verified, gain=claims["controller"]["gain"])

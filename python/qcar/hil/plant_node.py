@@ -25,7 +25,12 @@ Whatever the bus does, the drive ends with its power stage off:
 * :meth:`PlantNode.ramp_down` runs the drive's cycle on its own clock (no SYNC needed): the plant
   process calls it when SYNCs stop, the session when it could not confirm the drive off.
 * The gate: with ``required_digest`` set the drive refuses "shutdown -> ready to switch on"
-  (so it is never enabled) until the controller announced that certificate digest.
+  (so it is never enabled) until the controller announced that certificate digest; with
+  ``law_gain`` (the certified velocity-feedback gain R) it checks what it sees of the
+  controller: a non-zero target must be R times a velocity reading it sent (rounded to the
+  frame's 1 mN, as the controller's frame is), else the command is rejected ("law") and the
+  drive faults. The drive knows its own readings exactly, so a controller running another
+  gain than the certified one is caught on its first command.
 """
 from __future__ import annotations
 
@@ -42,6 +47,7 @@ __all__ = ["PlantNode", "PLANT_COLUMNS", "NMT_PRE_OPERATIONAL", "NMT_OPERATIONAL
 NMT_BOOT_UP, NMT_STOPPED, NMT_OPERATIONAL, NMT_PRE_OPERATIONAL = 0, 4, 5, 127
 _LOWERING = (Command.QUICK_STOP, Command.DISABLE_VOLTAGE)   # obeyed in any NMT state
 SYNC_JUMP_MAX = SYNC_COUNTER_MAX // 2   # a SYNC counter may skip ahead by up to this
+LAW_WINDOW = 4                  # readings whose certified-law target a command may carry
 SYNC_RESYNC = 2                 # out-of-sequence SYNCs in a row before the next one is taken
 HEARTBEAT_CYCLES = 100          # heartbeat period in SYNC cycles (100 ms at 1 kHz)
 _STATE_KEYS = ("z_C", "z_C_dot", "phi", "phi_dot", "F_act", "z_R", "F_tyre")
@@ -59,7 +65,7 @@ class PlantNode:
 
     def __init__(self, bus, protocol: Protocol, plant, Ts: float, drive: Drive,
                  supervisor: CommandSupervisor, table=None, drop_sensor=None,
-                 required_digest: bytes | None = None):
+                 required_digest: bytes | None = None, law_gain: float | None = None):
         self.bus, self.protocol, self.plant, self.Ts = bus, protocol, plant, Ts
         self.drive, self.supervisor = drive, supervisor
         self.table, self.drop_sensor = table, drop_sensor
@@ -74,6 +80,8 @@ class PlantNode:
         self._force_limit = protocol.force_range[1]
         self.estop_active = False     # the E-stop input as the last E-stop frame gave it
         self._last_sync: int | None = None
+        self.law_gain = law_gain
+        self._lawful: list[float] = []   # targets the certified law gives for recent readings
         self._sync_rejects = 0
         self.required_digest = required_digest
         self.announced: bytes | None = None   # certificate digest the controller announced
@@ -129,6 +137,12 @@ class PlantNode:
         word = v["Controlword"]
         if self.nmt_state != NMT_OPERATIONAL and command_of(word) not in _LOWERING:
             return                    # PDOs are processed in "operational", stops always
+        target = v["TargetForce"]
+        if self.law_gain is not None and target != 0.0 and target not in self._lawful:
+            self.supervisor.reject("law")
+            self.fault("law", f"target {target!r} N is not the certified velocity feedback "
+                              f"R = {self.law_gain!r} of a reading the drive sent")
+            return
         if self.supervisor.check_command(v["AliveCounter"], v["TargetForce"]):
             self.drive.latch(word, v["TargetForce"])
 
@@ -206,6 +220,17 @@ class PlantNode:
         if self.syncs % HEARTBEAT_CYCLES == 0:
             self.heartbeat()
 
+    def _expect(self, frame) -> None:
+        """The certified law's target for the reading in ``frame`` (as the controller decodes
+        it), kept for the last LAW_WINDOW readings: across processes a command may come in
+        after the next SYNC's reading went out."""
+        reading = self.protocol.decode(frame)[1]["ChassisVel"]
+        try:
+            target = self.protocol.quantise_force(self.law_gain * reading)
+        except FrameError:            # beyond the frame: no valid command can carry it
+            return
+        self._lawful = self._lawful[-(LAW_WINDOW - 1):] + [target]
+
     def ramp_down(self, kind: str, message: str, pace: float = 0.0,
                   max_cycles: int = 1_000_000) -> bool:
         """Fault (``kind``) and run the drive's cycle on its own clock, one cycle per ``pace``
@@ -230,8 +255,11 @@ class PlantNode:
         acc, phi, vel = plant.sensors().tolist()      # Python floats in one call
         if self.drop_sensor is None or not self.drop_sensor(k):
             try:
-                self._send(self.protocol.encode_sensors(k % COUNTER_MOD, acc, phi, vel))
+                frame = self.protocol.encode_sensors(k % COUNTER_MOD, acc, phi, vel)
+                self._send(frame)
                 self.sensors_sent += 1
+                if self.law_gain is not None:
+                    self._expect(frame)
             except FrameError as exc:
                 self.fault("sensor_range", str(exc))
         state = plant.state               # x(t_k): the row of tick k, as qcar.simulate records

@@ -234,7 +234,8 @@ class Session:
         drive = Drive(self.Ts, self.ramp_rate)
         supervisor = CommandSupervisor(self.force_limit, self.watchdog_cycles)
         return PlantNode(bus, self.protocol, self.plant, self.Ts, drive, supervisor, table,
-                         self.drop_sensor, required_digest=self.gate.announce)
+                         self.drop_sensor, required_digest=self.gate.announce,
+                         law_gain=self.gate.gain)
 
     def _make_controller_node(self, bus, table):
         return ControllerNode(bus, self.protocol, self.runtime, self.n_ticks, self.Ts,

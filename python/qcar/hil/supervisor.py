@@ -41,6 +41,7 @@ FAULT_CODES = {
     "internal": 0x6100,          # internal software error (an exception in a node)
     "io": 0x6100,                # a log could not be written (disk full, I/O error)
     "signal": 0xFF08,            # SIGINT / SIGTERM / SIGHUP
+    "law": 0xFF09,               # a command that is not the certified control law's output
 }
 ERROR_REGISTER = {0x8: 0x10, 0x7: 0x01, 0x9: 0x01, 0xF: 0x80}   # by first nibble of the code
 
@@ -48,7 +49,7 @@ ERROR_REGISTER = {0x8: 0x10, 0x7: 0x01, 0x9: 0x01, 0xF: 0x80}   # by first nibbl
 MAX_COUNTER_DELTA = 2
 
 # Reasons a frame is rejected, as counted in the summary.
-REJECT_KINDS = ("unknown_id", "dlc", "crc", "alive", "range", "sync")
+REJECT_KINDS = ("unknown_id", "dlc", "crc", "alive", "range", "sync", "law")
 
 # Rejected-frame budget (a leaky bucket): a fault once more than REJECT_BURST frames were
 # rejected with REJECT_LEAK forgiven per cycle, i.e. a burst of 20, or more than one rejected
