@@ -6,14 +6,14 @@ Modules, one concern each (arrows point downwards):
     session        one run: buses, nodes, clock, logs, summary
     plant_node     drive (CiA 402) + sensors around the C++ plant
     controller_node  NMT master, SYNC producer, the controller's C++ runtime
-    supervisor     command validation, watchdog, sensor-loss monitor, fault records
+    supervisor     command validation, watchdog, sensor-loss monitor, reject budget, faults
     drive          CiA 402 state machine and force set-point
     clock          lockstep and real-time pacing
     logs           bus.log (candump), .asc/.blf, signals CSV, summary.json
     bus            --bus specs, python-can buses, a python-can-remote server
     localbus       LocalBus: the fast in-process python-can bus (--bus local, the default)
     protocol       rig/qcar.dbc: frame codecs derived from cantools, E2E CRC
-    gate           the μ-certificate gate (``--no-gate`` for now)
+    gate           the μ-certificate gate (signed certificates, qcar.certificate)
 
 See docs/hil.md.
 """
