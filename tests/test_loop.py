@@ -127,7 +127,7 @@ def test_state_space_controller_equals_numpy_recursion(rig):
     A = 0.5 * rng.standard_normal((3, 3))
     B, C, D = rng.standard_normal((3, 3)), rng.standard_normal((1, 3)), rng.standard_normal((1, 3))
     y_trim = np.array([0.0, 1.3, 0.0])
-    ctrl = qcar.controllers.DiscreteStateSpace(A, B, C, D, Ts=1e-3).runtime(1e-3, y_trim)
+    ctrl = qcar.controllers.DiscreteStateSpace(A, B, C, D, Ts=1e-3, y_trim=y_trim).runtime(1e-3)
     x = np.zeros(3)
     for _ in range(50):
         y = rng.standard_normal(3)

@@ -1,8 +1,12 @@
 """Controller descriptions for the C++ fixed-step loop.
 
 A controller sees the measured sensor vector y = [z_C_ddot (m/s^2), phi (rad), z_C_dot (m/s)]
-once per sample time and returns a force command [N]. ``runtime(Ts, y_trim)`` builds the C++
-object that the offline simulation and the HIL controller node both run.
+once per sample time and returns a force command [N]. ``runtime(Ts)`` builds the C++ object
+that the offline simulation and the HIL controller node both run.
+
+A controller knows its design point only, never the actual payload: a state-space controller
+works on y - y_trim with its OWN ``y_trim`` (the trim outputs at its design mass, from its file),
+so at another mass the offset of phi from the design trim is a disturbance it has to tolerate.
 """
 from __future__ import annotations
 
@@ -29,12 +33,14 @@ class Controller:
 
     spec: str = ""
 
-    def runtime(self, Ts: float, y_trim):
+    def runtime(self, Ts: float, y_trim=None):
+        """The C++ runtime. ``y_trim`` is not used (kept so that older callers still work): a
+        controller never sees the actual payload's trim, see the module docstring."""
         raise TypeError(f"{type(self).__name__} has no runtime")
 
-    def core(self, Ts: float, y_trim):
+    def core(self, Ts: float, y_trim=None):
         """The C++ controller object (None for the passive rig)."""
-        return self.runtime(Ts, y_trim)
+        return self.runtime(Ts)
 
 
 @dataclass(frozen=True)
@@ -43,10 +49,10 @@ class Passive(Controller):
 
     spec: str = "passive"
 
-    def core(self, Ts, y_trim):
+    def core(self, Ts, y_trim=None):
         return None
 
-    def runtime(self, Ts, y_trim):
+    def runtime(self, Ts, y_trim=None):
         return _ZeroRuntime()
 
 
@@ -72,10 +78,10 @@ class VelocityFeedback(Controller):
     def spec(self) -> str:
         return f"velocity:{self.R:g}"
 
-    def runtime(self, Ts, y_trim):
+    def runtime(self, Ts, y_trim=None):
         from qcar import _core
 
-        return _core.VelocityFeedback(float(self.R))
+        return _core.VelocityFeedback(float(self.R))  # z_C_dot's trim is 0 at every mass
 
 
 @dataclass(frozen=True)
@@ -83,7 +89,15 @@ class DiscreteStateSpace(Controller):
     """x[k+1] = A x[k] + B (y[k] - y_trim), u[k] = C x[k] + D (y[k] - y_trim) at sample time Ts.
 
     ``inputs`` names the sensor channels the columns of B and D refer to (default: all three,
-    in the order z_C_ddot, phi, z_C_dot).
+    in the order z_C_ddot, phi, z_C_dot). ``y_trim`` (one value per input) is the controller's
+    design point: the trim outputs at the mass it was designed for. It is subtracted at every
+    mass; the loop never substitutes the actual payload's trim.
+
+    Rule for files without ``y_trim``: z_C_ddot and z_C_dot are 0 at the trim of every mass (the
+    rig is at rest there), so their y_trim defaults to 0 and such a controller is
+    payload-independent. phi's trim moves with the mass (1.309 to 1.712 rad over 45-125 kg), so a
+    controller that uses phi (a nonzero phi column of B or D) must state its y_trim; guessing it
+    (e.g. from the actual mass, the old behaviour) would hand the controller the payload.
     """
 
     A: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
@@ -93,6 +107,7 @@ class DiscreteStateSpace(Controller):
     Ts: float = 1e-3
     inputs: tuple = SENSOR_NAMES
     source: str = ""
+    y_trim: object = None
 
     def __post_init__(self):
         if isinstance(self.inputs, str) or not all(isinstance(n, str) for n in self.inputs):
@@ -117,9 +132,26 @@ class DiscreteStateSpace(Controller):
         cols = [SENSOR_NAMES.index(nm) for nm in self.inputs]
         B3, D3 = np.zeros((n, 3)), np.zeros((1, 3))
         B3[:, cols], D3[:, cols] = B, D
-        for name, value in (("A", A), ("B", B3), ("C", C), ("D", D3)):
+        y3 = np.zeros(3)
+        y3[cols] = self._design_point(m, B3, D3)
+        for name, value in (("A", A), ("B", B3), ("C", C), ("D", D3), ("y_trim", y3)):
             object.__setattr__(self, name, value)
         object.__setattr__(self, "inputs", SENSOR_NAMES)
+
+    def _design_point(self, m, B3, D3) -> np.ndarray:
+        """y_trim per input (see the class docstring for the rule when it is absent)."""
+        if self.y_trim is None:
+            phi = SENSOR_NAMES.index("phi")
+            if np.any(B3[:, phi]) or np.any(D3[:, phi]):
+                raise ControllerError(f"{self._where()}the controller uses phi but gives no y_trim (its design "
+                                      f"point): add y_trim = one value per input {list(self.inputs)}, phi's "
+                                      f"being the trim arm angle phi0 [rad] of the design mass (qcar trim --mass M)")
+            return np.zeros(m)
+        y = _matrix(self.y_trim, "y_trim", self._where()).ravel()
+        if y.shape != (m,):
+            raise ControllerError(f"{self._where()}controller y_trim must have one value per input "
+                                  f"{list(self.inputs)} ({m}), got {y.size}")
+        return y
 
     def _where(self):
         return f"{self.source}: " if self.source else ""
@@ -135,7 +167,7 @@ class DiscreteStateSpace(Controller):
         sec = data.get("controller")
         if not isinstance(sec, dict):
             raise ControllerError(f"{path}: needs a [controller] table with type = \"statespace\", Ts, A, B, C, D")
-        allowed = {"type", "Ts", "A", "B", "C", "D", "inputs", "description"}
+        allowed = {"type", "Ts", "A", "B", "C", "D", "inputs", "y_trim", "description"}
         extra = set(sec) - allowed
         if extra:
             raise ControllerError(f"{path}: unknown key(s) {sorted(extra)} in [controller]; allowed: {sorted(allowed)}")
@@ -146,18 +178,20 @@ class DiscreteStateSpace(Controller):
             raise ControllerError(f"{path}: [controller] lacks {missing}")
         inputs = sec.get("inputs", list(SENSOR_NAMES))
         return cls(A=sec["A"], B=sec["B"], C=sec["C"], D=sec["D"], Ts=sec["Ts"],
-                   inputs=tuple(inputs) if isinstance(inputs, list) else inputs, source=str(path))
+                   inputs=tuple(inputs) if isinstance(inputs, list) else inputs, source=str(path),
+                   y_trim=sec.get("y_trim"))
 
     def check_sample_time(self, Ts: float) -> None:
         if abs(self.Ts - Ts) > 1e-12 * max(Ts, 1.0):
             raise ControllerError(f"{self._where()}the controller's sample time Ts = {self.Ts} s differs from the "
                                   f"loop's Ts = {Ts} s")
 
-    def runtime(self, Ts, y_trim):
+    def runtime(self, Ts, y_trim=None):
         from qcar import _core
 
         self.check_sample_time(Ts)
-        return _core.DiscreteStateSpace(self.A, self.B, self.C, self.D, [float(v) for v in y_trim])
+        # its own design point, never the y_trim of the caller's plant
+        return _core.DiscreteStateSpace(self.A, self.B, self.C, self.D, [float(v) for v in self.y_trim])
 
 
 def _matrix(value, name, where) -> np.ndarray:

@@ -215,7 +215,8 @@ def simulate(p: Params, m_C: float, road: Road | None = None, controller: Contro
     ctrl = parse_controller_spec(controller if controller is not None else Passive())
     core_params = p.to_core()
     trim = _core.equilibrium(core_params, float(m_C))
-    out = _core.simulate(core_params, float(m_C), _core_road(road, t_end), ctrl.core(Ts, [0.0, trim.phi0, 0.0]),
+    # the controller brings its own design point (controllers.py): never the actual mass's trim
+    out = _core.simulate(core_params, float(m_C), _core_road(road, t_end), ctrl.core(Ts),
                          float(t_end), float(Ts), float(dt), solver, rtol, atol, int(seed), int(record_every),
                          _initial_offset(initial), float(settle))
     return SimResult(out["signals"], out["summary"], float(m_C), ctrl.spec, road.name if road else "flat", trim)
@@ -289,12 +290,11 @@ def simulate_batch(p: Params, masses, controllers, roads, t_end: float, Ts: floa
     core_roads = [_core_road(r, t_end) for r in roads]
     core_ctrls = []
     cases_m, cases_r, cases_c, labels = [], [], [], []
+    # One C++ controller per (mass, controller): each case needs its own controller state. The
+    # controller carries its design point (controllers.py), so nothing here depends on the mass.
     for m in masses:
-        # State-space controllers act on deviations from the trim, which moves with the mass; one
-        # C++ controller per (mass, controller) for all kinds keeps this simple (they are cheap).
-        phi0 = _core.equilibrium(core_params, m).phi0
         for c in ctrls:
-            obj = c.core(Ts, [0.0, phi0, 0.0])
+            obj = c.core(Ts)
             idx = -1
             if obj is not None:
                 core_ctrls.append(obj)

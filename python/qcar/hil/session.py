@@ -130,14 +130,12 @@ class Session:
             if self.node in ("all", "plant"):
                 self.plant = qcar.Plant(self.params, m_C=self.mass, road=self.road, Ts=self.Ts,
                                         dt=self.dt, solver="fixed", seed=self.seed)
-            y_trim = self.y_trim
-            if y_trim is None and self.node in ("all", "controller"):
-                y_trim = self.plant.y_trim if self.plant is not None else self._trim_outputs()
         except ValueError as exc:
             raise ValueError(f"the plant (--rig, --mass, --road, --Ts, --dt): {exc}") from exc
         if self.node in ("all", "controller"):
             try:
-                self.runtime = self.controller.runtime(self.Ts, y_trim)
+                # the controller's own design point (qcar.controllers), never the payload's trim
+                self.runtime = self.controller.runtime(self.Ts)
             except ValueError as exc:
                 raise ValueError(f"--controller: {exc}") from exc
 
@@ -150,12 +148,6 @@ class Session:
     def _make_controller_node(self, bus, table):
         return ControllerNode(bus, self.protocol, self.runtime, self.n_ticks, self.Ts,
                               SensorMonitor(self.sensor_loss_cycles), table, self._buslog.write)
-
-    def _trim_outputs(self):
-        """Sensor values at the trim point, for a controller process without the plant."""
-        import numpy as np
-        import qcar
-        return np.array([0.0, qcar.trim(self.params, m_C=self.mass).phi0, 0.0])
 
     def _make_clock(self):
         if self.node == "plant":
