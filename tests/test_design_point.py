@@ -30,9 +30,8 @@ def test_a_45_kg_design_at_125_kg_sees_the_phi_offset_in_simulate(rig):
     assert res["F_cmd"][0] == 0.0                  # one sample of compute delay
     assert abs(res["F_cmd"][1] - want) <= tol
     # every command is K (reading - design trim), one sample later: the actual trim never enters
-    on_grid = res["F_cmd"][10::10]                 # commands change at the controller ticks (Ts = 10 dt)
-    readings = res["phi_meas"][0:-10:10]
-    np.testing.assert_allclose(on_grid, K_PHI * (readings - qcar.trim(rig, 45.0).phi0), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(res["F_cmd"][1:], K_PHI * (res["phi_meas"][:-1] - qcar.trim(rig, 45.0).phi0),
+                               rtol=0, atol=1e-9)
     # designed at the actual mass, the same controller commands (nearly) nothing
     same = qcar.simulate(rig, 125.0, controller=phi_gain(rig, 125.0), t_end=0.02, settle=0)
     assert abs(same["F_cmd"][1]) <= tol

@@ -2,6 +2,7 @@
 
     qcar mu --gain R --mass 45:125 [--param-unc 0.4] [--input-unc 0.2] [--lfr paper|reduced]
             [--plot out.png] [--json]
+    qcar mu --controller SPEC ...   (any controller, analysed on the sampled-data loop)
 """
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import json
 import math
 import sys
 
-__all__ = ["add_arguments", "add_analysis_arguments", "analyse_gain", "run", "parse_range"]
+__all__ = ["add_arguments", "add_analysis_arguments", "analyse_gain", "analyse_controller", "run", "parse_range"]
 
 
 class MuCliError(ValueError):
@@ -17,8 +18,13 @@ class MuCliError(ValueError):
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--gain", required=True, metavar="R",
-                        help="velocity-feedback gain R [N s/m] in F_act = R z_C_dot (the paper's R < 0)")
+    which = parser.add_mutually_exclusive_group(required=True)
+    which.add_argument("--gain", metavar="R",
+                       help="velocity-feedback gain R [N s/m] in F_act = R z_C_dot (the paper's R < 0), "
+                            "analysed as the paper does (the digital loop as a 1.5 Ts Pade delay)")
+    which.add_argument("--controller", metavar="SPEC",
+                       help="any controller (velocity:R, passive or a state-space .toml) analysed exactly "
+                            "as it runs: sampled at Ts, ZOH, one sample of compute delay, on the unit circle")
     add_analysis_arguments(parser)
     parser.add_argument("--plot", metavar="PNG", help="draw the mu bounds over frequency (paper Fig. 9 style)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -82,13 +88,7 @@ def analyse_gain(args, p, R: float, quiet: bool = False):
 
     from qcar import uncertainty as U
 
-    m_range = parse_range(args.mass, p)
-    _check_level("--param-unc", args.param_unc)
-    _check_level("--input-unc", args.input_unc)
-    if args.freqs < 20:
-        raise MuCliError(f"--freqs {args.freqs}: need at least 20 frequencies")
-    spec = U.UncertaintySpec(m_range=m_range, eta_c=args.param_unc, eta_d=args.param_unc,
-                             input_unc=args.input_unc)
+    spec = _spec(args, p)
     plant = U.plant_lfr(p, spec, args.lfr, order=args.order)
     omega = np.geomspace(1.0, 3000.0, args.freqs)
     if not quiet:
@@ -97,19 +97,53 @@ def analyse_gain(args, p, R: float, quiet: bool = False):
     return _summary(a, R, spec, args.lfr, plant), a
 
 
+def analyse_controller(args, p, ctrl, quiet: bool = False, Ts: float = 1e-3):
+    """The sampled-data robust-stability analysis of any controller for the options in ``args``.
+    Returns (summary dict, analysis)."""
+    from qcar import uncertainty as U
+
+    spec = _spec(args, p)
+    plant = U.plant_lfr(p, spec, args.lfr, order=args.order, outputs=tuple(U.controller_inputs(ctrl)))
+    if not quiet:
+        print(f"qcar: {ctrl.spec} sampled at Ts = {Ts:g} s, {args.lfr} LFR, {args.freqs} frequencies ...",
+              file=sys.stderr, flush=True)
+    a = U.analyse_controller(p, spec, ctrl, plant=plant, omega=U.discrete_omega(Ts, args.freqs), Ts=Ts)
+    out = _summary(a, getattr(ctrl, "R", None), spec, args.lfr, plant)
+    out.update(controller=ctrl.spec, Ts=Ts, loop="sampled-data: ZOH, one-sample compute delay, unit circle")
+    return out, a
+
+
+def _spec(args, p):
+    from qcar import uncertainty as U
+
+    m_range = parse_range(args.mass, p)
+    _check_level("--param-unc", args.param_unc)
+    _check_level("--input-unc", args.input_unc)
+    if args.freqs < 20:
+        raise MuCliError(f"--freqs {args.freqs}: need at least 20 frequencies")
+    return U.UncertaintySpec(m_range=m_range, eta_c=args.param_unc, eta_d=args.param_unc,
+                             input_unc=args.input_unc)
+
+
 def run(args) -> int:
     """qcar mu (errors, all ValueErrors, are reported by qcar.cli.main)."""
     import qcar
 
     p = qcar.Params.from_toml(args.rig) if args.rig else qcar.Params.testrig()
-    R = _gain(args.gain)
-    out, a = analyse_gain(args, p, R, quiet=args.json)
+    if args.controller is not None:
+        ctrl = qcar.controllers.parse_controller_spec(args.controller)
+        out, a = analyse_controller(args, p, ctrl, quiet=args.json)
+        label = ctrl.spec
+    else:
+        R = _gain(args.gain)
+        out, a = analyse_gain(args, p, R, quiet=args.json)
+        label = f"R = {R:g} N s/m"
     m_range = out["mass_range"]
     if args.plot:
         from qcar.report import plot_mu_bounds
 
         plot_mu_bounds(a.omega, a.upper, a.lower, args.plot,
-                       title=f"R = {R:g} N s/m, m_C in [{m_range[0]:g}, {m_range[1]:g}] kg, {args.lfr} LFR")
+                       title=f"{label}, m_C in [{m_range[0]:g}, {m_range[1]:g}] kg, {args.lfr} LFR")
     if args.json:
         print(json.dumps(out, indent=2))
     else:
@@ -132,7 +166,8 @@ def _summary(a, R, spec, kind, plant) -> dict:
 
 def _print(o) -> None:
     verdict = "robustly stable" if o["robustly_stable"] else "NOT robustly stable"
-    print(f"R = {o['gain']:g} N s/m, m_C in [{o['mass_range'][0]:g}, {o['mass_range'][1]:g}] kg, "
+    who = f"{o['controller']} (sampled at Ts = {o['Ts']:g} s)" if "controller" in o else f"R = {o['gain']:g} N s/m"
+    print(f"{who}, m_C in [{o['mass_range'][0]:g}, {o['mass_range'][1]:g}] kg, "
           f"{o['lfr']} LFR (Delta size {o['lfr_size']}: {o['lfr_blocks']})")
     if not o["nominally_stable"]:
         print("  the nominal closed loop (mid-range mass) is unstable: mu is infinite")

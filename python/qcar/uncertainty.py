@@ -30,7 +30,9 @@ from qcar.robust import UncertainSystem, UReal, lft, robstab, ultidyn
 
 __all__ = ["UncertaintySpec", "TrimData", "EntryFit", "trim_data", "fit_entries", "fit_report",
            "paper_lfr", "reduced_lfr", "PlantLFR", "input_weight", "actuator_lfr", "closed_loop",
-           "rs_setup", "rp_setup", "analyse", "gridded_analysis", "delta_tp", "mass_of"]
+           "rs_setup", "rp_setup", "analyse", "gridded_analysis", "delta_tp", "mass_of",
+           "controller_inputs", "controller_ss", "zoh", "sensed_plant", "discrete_closed_loop",
+           "analyse_controller", "exact_discrete_loop", "discrete_omega"]
 
 TP, DC, DD, DACT = "delta_TP", "delta_c", "delta_d", "Delta_act"
 
@@ -718,6 +720,10 @@ def analyse(p: Params, spec: UncertaintySpec, R, kind: str = "paper", omega=None
     cl = rs_setup(p, plant, spec, R, Ts=Ts, pade_order=pade_order)
     omega = DEFAULT_OMEGA if omega is None else np.asarray(omega, float)
     res = robstab(cl, omega, fixed=fixed, progress=progress, **sweep_kw)
+    return _mu_analysis(p, spec, plant, omega, res)
+
+
+def _mu_analysis(p, spec, plant, omega, res) -> MuAnalysis:
     sw = res.sweep
     sizes = {**plant.sizes, **_act_sizes(spec)}
     if sw is None:  # nominally unstable: mu is infinite at delta = 0
@@ -744,6 +750,134 @@ def gridded_analysis(p: Params, spec: UncertaintySpec, R, masses, omega=None, Ts
     return out
 
 
+
+
+# ------------------------------------------------------------------------------------------
+# any discrete state-space controller: the sampled-data loop as it runs (ZOH, compute delay)
+# ------------------------------------------------------------------------------------------
+# The controller is analysed exactly as the C++ loop runs it: the sensors are sampled at t_k,
+# u_k = K(y_k) is applied from t_{k+1} (one sample of compute delay) and held for one sample
+# (ZOH).  The continuous uncertain part (plant LFR, actuator with its input uncertainty,
+# sensors; physical delays by Pade as in the continuous analysis) is discretised by ZOH of the
+# LFT's M part: its w/z channels are then sampled and held too.  That is the one approximation:
+# the exact ZOH equivalent of F_u(M, Delta) is not an LFT in Delta (exp(A(delta) Ts)), and
+# F_u(zoh(M), Delta) agrees with it to first order in Ts; exact_discrete_loop measures the gap.
+SENSOR_OF = {"z_C_ddot": "acceleration", "phi": "arm_angle", "z_C_dot": "velocity"}
+
+
+def controller_inputs(ctrl) -> list:
+    """The sensors a qcar.controllers controller uses (nonzero columns of B or D), in sensor order;
+    the passive rig (uses none) is analysed on z_C_dot with a zero gain."""
+    from qcar.controllers import SENSOR_NAMES, DiscreteStateSpace, VelocityFeedback
+
+    if isinstance(ctrl, VelocityFeedback):
+        return ["z_C_dot"]
+    if isinstance(ctrl, DiscreteStateSpace):
+        used = [n for j, n in enumerate(SENSOR_NAMES) if np.any(ctrl.B[:, j]) or np.any(ctrl.D[:, j])]
+        return used or ["z_C_dot"]
+    return ["z_C_dot"]
+
+
+def controller_ss(ctrl, Ts: float):
+    """The controller as a discrete python-control system on controller_inputs(ctrl) (deviations
+    from its design point; the trim offset of other masses is a constant and does not change
+    stability)."""
+    import control as ct
+
+    from qcar.controllers import SENSOR_NAMES, DiscreteStateSpace, VelocityFeedback
+
+    used = controller_inputs(ctrl)
+    if isinstance(ctrl, DiscreteStateSpace):
+        ctrl.check_sample_time(Ts)
+        cols = [SENSOR_NAMES.index(n) for n in used]
+        if ctrl.A.shape[0] == 0:
+            return ct.ss([], [], [], ctrl.D[:, cols], Ts)
+        return ct.ss(ctrl.A, ctrl.B[:, cols], ctrl.C, ctrl.D[:, cols], Ts)
+    R = ctrl.R if isinstance(ctrl, VelocityFeedback) else 0.0
+    return ct.ss([], [], [], [[float(R)]], Ts)
+
+
+def zoh(sys, Ts: float):
+    """ZOH discretisation of an uncertain system's M part (all inputs, w channels included,
+    held over a sample); the uncertainty occurrences are kept."""
+    import scipy.linalg as sla
+
+    from qcar.robust import UncertainSystem, as_uncertain
+
+    sys = as_uncertain(sys)
+    n, m = sys.B.shape
+    E = sla.expm(np.block([[sys.A, sys.B], [np.zeros((m, n + m))]]) * Ts)
+    return UncertainSystem(E[:n, :n], E[:n, n:], sys.C, sys.D, sys.occ, Ts)
+
+
+def sensed_plant(p: Params, plant: PlantLFR, spec: UncertaintySpec, sensors, pade_order: int = 1):
+    """The continuous uncertain path from the drive's set-point u [N] to the measured sensors
+    (in the order given): actuator (eq. 16) -> plant LFR -> each sensor's lag and delay."""
+    from qcar.robust import append, as_uncertain
+
+    idx = [plant.outputs.index(n) for n in sensors]
+    G = plant.sys[idx, 0:1] * actuator_lfr(p, spec, pade_order)
+    meas = append(*(as_uncertain(sensor_model(p, SENSOR_OF[n], pade_order)) for n in sensors))
+    return meas * G
+
+
+def _plant_for(p, spec, sensors, kind, order):
+    return plant_lfr(p, spec, kind, order=order, outputs=tuple(sensors), inputs=("F_act",))
+
+
+def discrete_closed_loop(p: Params, plant: PlantLFR, spec: UncertaintySpec, ctrl, Ts: float = 1e-3,
+                         pade_order: int = 1):
+    """The sampled-data loop at Ts: input d [N] (added to the held set-point), output the
+    measured sensors, all uncertainty on the w/z channels; dt = Ts (analyse on the unit circle)."""
+    import control as ct
+
+    from qcar.robust import as_uncertain
+
+    sensors = controller_inputs(ctrl)
+    missing = [n for n in sensors if n not in plant.outputs]
+    if plant.inputs != ["F_act"] or missing:
+        raise ParamsError(f"discrete_closed_loop needs a plant LFR with inputs ['F_act'] and outputs {sensors}")
+    Pd = zoh(sensed_plant(p, plant, spec, sensors, pade_order), Ts)
+    # [d; u] -> d + z^-1 u: u_k is applied from t_{k+1}
+    inp = as_uncertain(ct.ss([[0.0]], [[0.0, 1.0]], [[1.0]], [[1.0, 0.0]], Ts))
+    return lft(Pd * inp, controller_ss(ctrl, Ts))
+
+
+def discrete_omega(Ts: float, n: int = 220) -> np.ndarray:
+    """Log-spaced frequencies [rad/s] from 1 rad/s up to just below the Nyquist frequency pi/Ts."""
+    return np.geomspace(1.0, 0.999 * math.pi / Ts, n)
+
+
+def analyse_controller(p: Params, spec: UncertaintySpec, ctrl, kind: str = "reduced", omega=None,
+                       plant: PlantLFR | None = None, Ts: float = 1e-3, pade_order: int = 1, order: int = 2,
+                       fixed=(), progress=None, **sweep_kw) -> MuAnalysis:
+    """Robust stability of any qcar.controllers controller (velocity feedback, a state-space
+    file, passive) on the sampled-data loop over spec.m_range; robstab on the unit circle."""
+    spec.check(p)
+    plant = plant or _plant_for(p, spec, controller_inputs(ctrl), kind, order)
+    cl = discrete_closed_loop(p, plant, spec, ctrl, Ts, pade_order)
+    omega = discrete_omega(Ts) if omega is None else np.asarray(omega, float)
+    res = robstab(cl, omega, fixed=fixed, progress=progress, **sweep_kw)
+    return _mu_analysis(p, spec, plant, omega, res)
+
+
+def exact_discrete_loop(p: Params, plant: PlantLFR, spec: UncertaintySpec, ctrl, values: dict, Ts: float = 1e-3,
+                        pade_order: int = 1) -> np.ndarray:
+    """The closed-loop state matrix at the given (static) uncertainty values with the EXACT ZOH
+    equivalent of the continuous loop there (values closed in continuous time, then sampled):
+    the truth that discrete_closed_loop approximates.  Its eigenvalues are the loop's poles."""
+    import control as ct
+
+    sensors = controller_inputs(ctrl)
+    G = sensed_plant(p, plant, spec, sensors, pade_order)
+    vals = {n: values.get(n, 0.0) if not hasattr(a, "ny") else np.zeros((a.ny, a.nu))
+            for n, a in G.uncertainty.items()}
+    vals.update({n: v for n, v in values.items() if n in G.uncertainty})
+    Gc = G.evaluate(vals)
+    Gd = ct.c2d(Gc, Ts, method="zoh")
+    delay = ct.ss([[0.0]], [[1.0]], [[1.0]], [[0.0]], Ts)
+    loop = ct.feedback(Gd * delay, controller_ss(ctrl, Ts), sign=+1)
+    return np.asarray(loop.A)
 
 
 def plot_fit(p: Params, spec: UncertaintySpec, path, entry=(1, 0), kind: str = "alpha", order: int = 2,

@@ -151,8 +151,11 @@ def _allpass_vector(mags, phases, omega, column):
     return ct.ss(A, B, C, D) if k else D
 
 
-def _engineering_values(Delta, blk, names, atoms, omega):
-    """{name: value} from a normalised structured Delta (blocks in lftdata's order)."""
+def _engineering_values(Delta, blk, names, atoms, omega, dt=0):
+    """{name: value} from a normalised structured Delta (blocks in lftdata's order); for a
+    discrete system (dt > 0) an ultidyn's value is discrete: the all-pass interpolating at the
+    Tustin pre-image (2/dt) tan(omega dt/2) of z = e^{j omega dt}, mapped by Tustin (which keeps
+    it stable, all-pass and its value there)."""
     st = BlockStructure(blk)
     out = {}
     for b, ir, ic, name in zip(st.blocks, st.mcols, st.mrows, names):
@@ -163,8 +166,18 @@ def _engineering_values(Delta, blk, names, atoms, omega):
         elif isinstance(atom, UComplex):
             out[name] = complex(atom.value(block[0, 0]))
         elif isinstance(atom, ULTIDyn):
-            out[name] = allpass_interpolation(block, omega)
+            out[name] = _ultidyn_value(block, omega, dt)
     return out
+
+
+def _ultidyn_value(block, omega, dt):
+    if not dt:
+        return allpass_interpolation(block, omega)
+    import control as ct
+
+    nu = 2 / dt * np.tan(omega * dt / 2) if np.isfinite(omega) else omega
+    d = allpass_interpolation(block, nu)
+    return ct.c2d(d, dt, method="tustin") if isinstance(d, ct.StateSpace) else d
 
 
 # --------------------------------------------------------------------------------------
@@ -226,7 +239,7 @@ def robstab(sys, omega=None, *, fixed=(), tol=1e-6, progress=None, **mussv_kw):
     upper = 1 / max(peak_l, limit_l) if max(peak_l, limit_l) > 0 else float("inf")
     destab, verified, growth = {}, False, float("nan")
     if peak_l > 0 and np.isfinite(wl):
-        destab = _engineering_values(Delta, blk, names, atoms, wl)
+        destab = _engineering_values(Delta, blk, names, atoms, wl, dt)
         destab.update({n: atoms[n].value(0.0) for n in fixed if n not in destab})
         verified, growth = _verify_destabilising(sys, destab, dt, tol * (1 + wl))
     return RobStabResult(lower, upper, wl, destab, verified, growth, True, sw)
@@ -369,5 +382,5 @@ def wcgain(sys, omega=None, *, rtol=2e-3, refine_rounds=6, progress=None):
                   progress=progress, solver=_skew_solver(fixed, rtol))
     worst = {}
     if sw.peak_lower > 0 and sw.delta is not None:
-        worst = _engineering_values(sw.delta[:nw, :nz], blk, names, atoms, sw.lower_frequency)
+        worst = _engineering_values(sw.delta[:nw, :nz], blk, names, atoms, sw.lower_frequency, dt)
     return WcGainResult(sw.peak_lower, sw.peak_upper, sw.lower_frequency, worst, sw.omega, sw.upper, sw.lower)
