@@ -316,6 +316,12 @@ def build_parser() -> argparse.ArgumentParser:
         h.set_defaults(func=lambda a: hil_cli.run(a))
     else:
         h.set_defaults(func=lambda a: _missing("hil", hil_error))
+    from qcar import compare  # controllers side by side on the nonlinear rig
+
+    cp = sub.add_parser("compare", help="controllers x masses x roads on the nonlinear rig: RMS table, "
+                                        "overlaid time plots, RMS vs mass")
+    compare.add_arguments(cp)
+    cp.set_defaults(func=compare.run)
     from qcar import mu_cli  # robust stability over the payload range (qcar.uncertainty)
 
     mu = sub.add_parser("mu", help="mu robust-stability analysis of F_act = R z_C_dot over a payload range")

@@ -84,3 +84,60 @@ def plot_trim_fit(delta_pts, y_pts, delta_dense, y_dense, y_fit, path, title="",
     ax.legend()
     ax.set_title(title)
     _save(fig, path)
+
+
+def plot_compare_time(comparison, road: str, path, signal: str = "z_C", title: str = "") -> None:
+    """Paper Fig. 8 style, overlaid: signal(t) - signal(0) of every controller, one panel per mass
+    (the first seed of a random road)."""
+    masses = comparison.masses
+    fig, axes = plt.subplots(len(masses), 1, figsize=(8, 2.4 * len(masses)), sharex=True, squeeze=False)
+    scale, unit = (1e3, "mm") if signal in ("z_C", "travel", "z_R", "z_W") else (1.0, "")
+    for ax, m in zip(axes[:, 0], masses):
+        for c in comparison.controllers:
+            res = comparison.signals[(c, m, road)]
+            ax.plot(res.t, scale * (res[signal] - res[signal][0]), lw=0.9, label=c)
+        ax.set_ylabel(f"{m:g} kg: {signal} [{unit}]" if unit else f"{m:g} kg: {signal}")
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(loc="upper right", fontsize=8)
+    axes[-1, 0].set_xlabel("t [s]")
+    axes[0, 0].set_title(title or f"{road}: {signal} - {signal}(0)")
+    _save(fig, path)
+
+
+def plot_rms_vs_mass(comparison, path, metric: str = "rms_acc", label: str = "RMS chassis acceleration [m/s^2]") -> None:
+    """``metric`` (seed mean, with the seeds' min-max as error bars) against the payload, one line
+    per controller, one panel per road."""
+    import numpy as np
+
+    roads = comparison.roads
+    fig, axes = plt.subplots(1, len(roads), figsize=(5 * len(roads), 3.6), squeeze=False)
+    for ax, road in zip(axes[0], roads):
+        for c in comparison.controllers:
+            mean, lo, hi = [], [], []
+            for m in comparison.masses:
+                vals = [r[metric] for r in comparison.runs if r["controller"] == c and r["m_C"] == m and r["road"] == road]
+                mean.append(np.mean(vals))
+                lo.append(mean[-1] - min(vals))
+                hi.append(max(vals) - mean[-1])
+            ax.errorbar(comparison.masses, mean, yerr=[lo, hi], marker="o", capsize=3, label=c)
+        ax.set_xlabel("chassis mass m_C [kg]")
+        ax.set_ylabel(label)
+        ax.set_title(road)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    _save(fig, path)
+
+
+def compare_table(table: list[dict]) -> str:
+    """qcar compare's rows (controller, m_C, road, seed means) as an aligned text table, with the
+    ratio to the passive rig where it ran."""
+    head = (f"{'controller':<34} {'m_C':>5} {'road':<16} {'RMS z_C_ddot':>12} {'vs pass.':>8} {'RMS travel':>10} "
+            f"{'RMS dyn.tyre':>12} {'max|F_act|':>10} {'settled':>7}")
+    unit = f"{'':<34} {'[kg]':>5} {'':<16} {'[m/s^2]':>12} {'':>8} {'[mm]':>10} {'load [N]':>12} {'[N]':>10}"
+    lines = [head, unit]
+    for r in table:
+        ratio = r.get("rms_acc_vs_passive")
+        lines.append(f"{r['controller'][-34:]:<34} {r['m_C']:>5g} {r['road'][:16]:<16} {r['rms_acc']:>12.3f} "
+                     f"{'' if ratio is None else f'{100 * (ratio - 1):+.1f} %':>8} {1e3 * r['rms_travel']:>10.2f} "
+                     f"{r['rms_tyre']:>12.1f} {r['max_abs_F_act']:>10.0f} {'yes' if r['stable'] else 'NO':>7}")
+    return "\n".join(lines)

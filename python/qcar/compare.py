@@ -1,0 +1,237 @@
+"""Controllers side by side on the nonlinear rig (``qcar compare``), and the rig check of a
+synthesised controller against passive and velocity:-3000 (issue 10).
+
+Every controller x mass x road (x road seed, for random roads) runs in one simulate_batch
+call (parallel C++ threads). The table holds, per controller, mass and road, the mean over
+the seeds of RMS chassis acceleration, travel and dynamic tyre load, the largest |F_act| and
+whether every run settled.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from qcar.controllers import parse_controller_spec
+from qcar.plant import simulate_batch
+from qcar.roads import parse_road_spec
+
+__all__ = ["Comparison", "compare", "rig_check", "RigCheck", "METRICS"]
+
+METRICS = ("rms_acc", "rms_travel", "rms_tyre", "max_abs_F_act")
+
+
+@dataclass
+class Comparison:
+    """``runs``: one dict per simulation (controller, m_C, road, seed, metrics, stable);
+    ``table``: one dict per (controller, m_C, road), seeds aggregated; ``signals``: the
+    SimResult of the first seed per (controller, m_C, road), for the time plots."""
+
+    controllers: list
+    masses: list
+    roads: list
+    runs: list = field(default_factory=list)
+    table: list = field(default_factory=list)
+    signals: dict = field(default_factory=dict)
+
+    def row(self, controller: str, m_C: float, road: str) -> dict:
+        for r in self.table:
+            if r["controller"] == controller and r["m_C"] == m_C and r["road"] == road:
+                return r
+        raise KeyError(f"no row for {controller!r} at {m_C:g} kg on {road!r}")
+
+
+def _road_cases(road_specs, seeds, duration, speed, Ts):
+    """[(spec, seed, Road)]: random roads once per seed, deterministic ones once."""
+    cases = []
+    for spec in road_specs:
+        random = spec.strip().lower().startswith("iso8608")
+        for seed in (seeds if random else seeds[:1]):
+            cases.append((spec, seed if random else None, parse_road_spec(spec, duration, seed=seed, dt=Ts,
+                                                                         speed=speed)))
+    return cases
+
+
+def compare(p, controllers, masses, roads=("iso8608:C",), seeds=(1, 2, 3), duration: float = 10.0,
+            speed: float = 10.0, Ts: float = 1e-3, dt: float = 1e-4, threads=None, progress=None,
+            keep_signals: bool = True) -> Comparison:
+    """Runs the grid and aggregates it (see the module docstring). ``controllers``: specs or
+    qcar.controllers objects; ``roads``: road specs (qcar.roads.parse_road_spec)."""
+    ctrls = [parse_controller_spec(c) for c in controllers]
+    masses = [float(m) for m in masses]
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("compare needs at least one road seed")
+    cases = _road_cases(list(roads), seeds, duration, speed, Ts)
+    batch = simulate_batch(p, masses, ctrls, [c[2] for c in cases], t_end=duration, Ts=Ts, dt=dt,
+                           threads=threads, keep_signals=keep_signals, progress=progress)
+    out = Comparison([c.spec for c in ctrls], masses, list(roads))
+    rows = batch.rows()
+    k = 0
+    for m in masses:                       # simulate_batch's case order: mass, controller, road
+        for c in ctrls:
+            for spec, seed, _ in cases:
+                r = rows[k]
+                run = {"controller": c.spec, "m_C": m, "road": spec, "seed": seed,
+                       **{n: float(r[n]) for n in METRICS}, "stable": bool(r["stable"]), "ended": str(r["ended"])}
+                out.runs.append(run)
+                key = (c.spec, m, spec)
+                if keep_signals and key not in out.signals:
+                    out.signals[key] = batch.results[k]
+                k += 1
+    for m in masses:
+        for c in ctrls:
+            for spec in roads:
+                sel = [r for r in out.runs if r["controller"] == c.spec and r["m_C"] == m and r["road"] == spec]
+                agg = {n: float(np.mean([r[n] for r in sel])) for n in METRICS[:3]}
+                agg["max_abs_F_act"] = max(r["max_abs_F_act"] for r in sel)
+                out.table.append({"controller": c.spec, "m_C": m, "road": spec, **agg, "seeds": len(sel),
+                                  "stable": all(r["stable"] for r in sel)})
+    _add_ratios(out)
+    return out
+
+
+def _add_ratios(out: Comparison) -> None:
+    """RMS figures relative to the passive rig on the same mass and road (when passive ran)."""
+    for r in out.table:
+        try:
+            base = out.row("passive", r["m_C"], r["road"])
+        except KeyError:
+            return
+        for n in METRICS[:3]:
+            r[f"{n}_vs_passive"] = r[n] / base[n] if base[n] > 0 else float("nan")
+
+
+# ----------------------------------------------------------------------------------------------
+# the rig check of issue 10 ("What it must show")
+# ----------------------------------------------------------------------------------------------
+@dataclass
+class RigCheck:
+    """Each criterion: name -> (passed, measured value, limit, where)."""
+
+    controller: str
+    criteria: dict
+    comparison: Comparison
+
+    @property
+    def passed(self) -> bool:
+        return all(c[0] for c in self.criteria.values())
+
+    def lines(self) -> list[str]:
+        return [f"{'PASS' if ok else 'FAIL'}  {name}: {value:.4g} (limit {limit:.4g}) {where}"
+                for name, (ok, value, limit, where) in self.criteria.items()]
+
+
+def _worst(rows, fn):
+    """(value, row) with the largest fn(row) over rows."""
+    vals = [(fn(r), r) for r in rows]
+    return max(vals, key=lambda v: v[0])
+
+
+def rig_check(p, controller, masses=(45.0, 85.0, 125.0), seeds=(1, 2, 3), duration: float = 10.0,
+              speed: float = 10.0, corner: float = 0.4, threads=None) -> RigCheck:
+    """The issue's nonlinear-rig criteria for ``controller``: 10 s of ISO 8608 class C at 10 m/s,
+    three seeds, at 45/85/125 kg; per mass (seed means) RMS chassis acceleration at least 20 %
+    below passive and below velocity:-3000, RMS travel and dynamic tyre load at most 10 % above
+    passive, |F_act| inside the actuator's force limit; and every run settled, also with the
+    strut's spring and damper rates at the +-corner corners."""
+    ctrl = parse_controller_spec(controller)
+    specs = ["passive", "velocity:-3000", ctrl]
+    cmp = compare(p, specs, masses, ["iso8608:C"], seeds, duration, speed, threads=threads, keep_signals=False)
+    mine = [r for r in cmp.table if r["controller"] == ctrl.spec]
+    where = lambda r: f"at {r['m_C']:g} kg"
+    crit = {}
+    v, r = _worst(mine, lambda r: r["rms_acc_vs_passive"])
+    crit["RMS acceleration / passive"] = (v <= 0.8, v, 0.8, where(r))
+    v, r = _worst(mine, lambda r: r["rms_acc"] / cmp.row("velocity:-3000", r["m_C"], r["road"])["rms_acc"])
+    crit["RMS acceleration / velocity:-3000"] = (v < 1.0, v, 1.0, where(r))
+    for n, label in (("rms_travel", "RMS travel / passive"), ("rms_tyre", "RMS dynamic tyre load / passive")):
+        v, r = _worst(mine, lambda r, n=n: r[f"{n}_vs_passive"])
+        crit[label] = (v <= 1.1, v, 1.1, where(r))
+    v, r = _worst(mine, lambda r: r["max_abs_F_act"])
+    crit["max |F_act| [N]"] = (v <= p.actuator.force_max, v, p.actuator.force_max, where(r))
+    unsettled = [r for r in mine if not r["stable"]]
+    crit["runs not settled (nominal strut)"] = (not unsettled, len(unsettled), 0, "")
+    n_bad, first = 0, ""
+    for sc in (1 - corner, 1 + corner):
+        for sd in (1 - corner, 1 + corner):
+            pc = p.replace(**{"spring.c": p.spring.c * sc, "damper.d": p.damper.d * sd})
+            c2 = compare(pc, [ctrl], masses, ["iso8608:C"], seeds[:1], duration, speed, threads=threads,
+                         keep_signals=False)
+            for r in c2.table:
+                if not r["stable"]:
+                    n_bad += 1
+                    first = first or f"first: c x {sc:g}, d x {sd:g} at {r['m_C']:g} kg"
+    crit[f"runs not settled at the +-{100 * corner:g} % strut corners"] = (n_bad == 0, n_bad, 0, first)
+    return RigCheck(ctrl.spec, crit, cmp)
+
+
+# ----------------------------------------------------------------------------------------------
+# qcar compare (the command line)
+# ----------------------------------------------------------------------------------------------
+def add_arguments(parser) -> None:
+    a = parser.add_argument
+    a("--controller", action="append", metavar="SPEC",
+      help="passive, velocity:R (N s/m) or a state-space .toml; repeat for each (passive, velocity:-3000)")
+    a("--mass", default="45,85,125", metavar="KG", help="masses: list or range lo:hi[:step] (45,85,125)")
+    a("--road", action="append", metavar="SPEC", help="iso8608:C, bump:H:L, flat, csv:FILE; repeatable (iso8608:C)")
+    a("--seeds", default="1,2,3", metavar="LIST", help="road seeds of the random roads (1,2,3)")
+    a("--duration", type=float, default=10.0, metavar="S", help="simulated time per run [s] (10)")
+    a("--speed", type=float, default=10.0, metavar="M/S", help="driving speed [m/s] (10)")
+    a("--threads", type=int, default=None, help="batch threads (all cores)")
+    a("--rig", metavar="TOML", help="rig parameter file (default: the paper's rig)")
+    a("--out", metavar="DIR", help="write runs.csv, the overlaid time plots and rms_vs_mass.png here")
+    a("--json", action="store_true", help="print the table as JSON")
+
+
+def _seeds(text: str) -> list[int]:
+    try:
+        seeds = [int(s) for s in text.split(",")]
+    except ValueError:
+        raise ValueError(f"--seeds {text!r}: use a comma-separated list of integers, e.g. 1,2,3") from None
+    if any(s < 0 for s in seeds):
+        raise ValueError(f"--seeds {text!r}: seeds must be >= 0")
+    return seeds
+
+
+def run(args) -> int:
+    import json
+    import re
+    import sys
+    from pathlib import Path
+
+    import qcar
+    from qcar.cli import _write_rows, parse_masses
+    from qcar.report import compare_table, plot_compare_time, plot_rms_vs_mass
+
+    p = qcar.Params.from_toml(args.rig) if args.rig else qcar.Params.testrig()
+    specs = args.controller or ["passive", "velocity:-3000"]
+    ctrls = [parse_controller_spec(c) for c in specs]          # bad specs fail before any run
+    masses, seeds = parse_masses(args.mass), _seeds(args.seeds)
+    roads = args.road or ["iso8608:C"]
+    out_dir = Path(args.out) if args.out else None
+    if out_dir is not None and not out_dir.resolve().parent.is_dir():
+        raise ValueError(f"--out {args.out}: the directory {out_dir.resolve().parent} does not exist")
+    for r in roads:                                             # bad road specs too
+        parse_road_spec(r, args.duration, speed=args.speed)
+    cmp = compare(p, ctrls, masses, roads, seeds, args.duration, args.speed, threads=args.threads,
+                  progress=None if args.json else True, keep_signals=out_dir is not None)
+    files = []
+    if out_dir is not None:
+        out_dir.mkdir(exist_ok=True)
+        _write_rows(out_dir / "runs.csv", cmp.runs)
+        files.append(out_dir / "runs.csv")
+        for i, road in enumerate(roads):
+            slug = re.sub(r"[^A-Za-z0-9]+", "_", road).strip("_")
+            files.append(out_dir / f"time_{i}_{slug}.png")
+            plot_compare_time(cmp, road, files[-1])
+        files.append(out_dir / "rms_vs_mass.png")
+        plot_rms_vs_mass(cmp, files[-1])
+    if args.json:
+        print(json.dumps({"table": cmp.table, "files": [str(f) for f in files]}, indent=2))
+    else:
+        print(compare_table(cmp.table))
+        for f in files:
+            print(f"wrote {f}", file=sys.stderr)
+    return 0
+
