@@ -94,10 +94,8 @@ def test_gate_needs_a_certificate_or_no_gate(tmp_path, capsys):
 
 
 def test_certify_bad_input(tmp_path, capsys):
-    ss = tmp_path / "c.toml"
-    ss.write_text('[controller]\ntype = "statespace"\nTs = 0.001\nA = [[0.5]]\nB = [[1, 0, 0]]\nC = [[1]]\nD = [[0, 0, 0]]\n')
-    assert main(["certify", "--controller", str(ss), "--out", str(tmp_path / "x.json")]) == 2
-    assert "velocity feedback" in capsys.readouterr().err
+    assert main(["certify", "--controller", "passive", "--out", str(tmp_path / "x.json")]) == 2
+    assert "the passive rig needs no certificate" in capsys.readouterr().err
     assert main(["certify", "--controller", "velocity:-3000", "--mass", "125:45",
                  "--out", str(tmp_path / "x.json")]) == 2
     assert "reversed" in capsys.readouterr().err

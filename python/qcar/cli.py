@@ -230,17 +230,19 @@ def cmd_certify(args) -> int:
     """μ analysis of the controller on the rig, written as a certificate for `qcar hil`'s gate."""
     import qcar
     from qcar import certificate
-    from qcar.mu_cli import analyse_gain
+    from qcar.mu_cli import analyse_controller, analyse_gain
 
     p = _load_rig(args.rig)
     ctrl = qcar.controllers.parse_controller_spec(args.controller)
-    if not isinstance(ctrl, qcar.controllers.VelocityFeedback):
-        raise CliError(f"--controller {args.controller!r}: qcar certify analyses velocity feedback "
-                       "(velocity:R) so far; state-space controllers cannot be certified yet")
+    if isinstance(ctrl, qcar.controllers.Passive):
+        raise CliError(f"--controller {args.controller!r}: the passive rig needs no certificate")
     out_path = Path(args.out)
     if not out_path.resolve().parent.is_dir():
         raise CliError(f"--out {args.out}: the directory {out_path.resolve().parent} does not exist")
-    summary, _ = analyse_gain(args, p, ctrl.R, quiet=False)
+    if isinstance(ctrl, qcar.controllers.VelocityFeedback):
+        summary, _ = analyse_gain(args, p, ctrl.R, quiet=False)
+    else:  # a state-space file: exactly the discrete controller on the sampled-data loop
+        summary, _ = analyse_controller(args, p, ctrl, quiet=False)
     cert = certificate.make_certificate(p, args.rig or "built-in test rig (qcar.Params.testrig())", ctrl.spec,
                                         summary)
     certificate.save(cert, out_path)
@@ -300,7 +302,8 @@ def build_parser() -> argparse.ArgumentParser:
     from qcar import mu_cli
 
     c = sub.add_parser("certify", help="mu robust-stability certificate for a controller (the HIL gate)")
-    c.add_argument("--controller", required=True, metavar="SPEC", help="velocity:R (N s/m)")
+    c.add_argument("--controller", required=True, metavar="SPEC",
+                   help="velocity:R (N s/m) or a state-space .toml (analysed on the sampled-data loop)")
     c.add_argument("--out", required=True, metavar="JSON", help="certificate file to write")
     mu_cli.add_analysis_arguments(c)
     c.set_defaults(func=cmd_certify)
