@@ -39,6 +39,14 @@ def test_table_is_the_mean_of_single_runs(cmp):
     np.testing.assert_array_equal(sig["z_C"], ref["z_C"])
 
 
+def test_rig_check_force_criterion_can_fail():
+    """A gain that commands more than the drive's 2500 N (it is clipped, F_act never exceeds it)."""
+    chk = rig_check(qcar.Params.testrig(), "velocity:-40000", masses=(85.0,), seeds=(1,), duration=1.0)
+    ok, v, limit, _ = chk.criteria["max |F_cmd| [N]"]
+    assert not ok and v > limit
+    assert chk.comparison.row("velocity:-40000", 85.0, "iso8608:C")["max_abs_F_act"] <= limit
+
+
 def test_rig_check_machinery_can_fail():
     """velocity:-3000 against itself: the acceleration ratio to velocity:-3000 is exactly 1 (not
     below: FAIL), to passive not 20 % lower at 45 kg (FAIL); it settles at the strut corners."""
@@ -50,7 +58,9 @@ def test_rig_check_machinery_can_fail():
     ok, v, _, where = c["RMS acceleration / passive"]
     row = chk.comparison.row("velocity:-3000", 45.0, "iso8608:C")
     assert not ok and v >= row["rms_acc_vs_passive"] > 0.8 and "kg" in where
-    assert c["max |F_act| [N]"][0] and c["max |F_act| [N]"][1] <= p.actuator.force_max
+    ok, v, limit, _ = c["max |F_cmd| [N]"]
+    assert ok and v == max(r["max_abs_F_cmd"] for r in chk.comparison.runs if r["controller"] == "velocity:-3000")
+    assert 100 < v < limit
     assert c["runs not settled at the +-40 % strut corners"][0]
     assert not chk.passed and any(line.startswith("FAIL") for line in chk.lines())
 
@@ -79,3 +89,12 @@ def test_cli_writes_table_and_plots(tmp_path, capsys):
 def test_bad_input_is_a_clear_error(extra, needle, capsys):
     assert main(["compare", "--duration", "0.5"] + extra) == 2
     assert needle in capsys.readouterr().err
+
+
+def test_cli_check_exit_code_says_whether_it_passed(capsys):
+    # passive against itself: 0 % below passive -> FAIL, exit 1
+    assert main(["compare", "--check", "passive", "--mass", "85", "--seeds", "1", "--duration", "1.0", "--json"]) == 1
+    o = json.loads(capsys.readouterr().out)
+    assert o["passed"] is False
+    assert o["criteria"]["RMS acceleration / passive"] == {"passed": False, "value": 1.0, "limit": 0.8,
+                                                         "where": "at 85 kg"}

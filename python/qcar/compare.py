@@ -74,6 +74,8 @@ def compare(p, controllers, masses, roads=("iso8608:C",), seeds=(1, 2, 3), durat
                 r = rows[k]
                 run = {"controller": c.spec, "m_C": m, "road": spec, "seed": seed,
                        **{n: float(r[n]) for n in METRICS}, "stable": bool(r["stable"]), "ended": str(r["ended"])}
+                if keep_signals:   # the commanded force (F_act itself is clipped at the limit)
+                    run["max_abs_F_cmd"] = float(np.max(np.abs(batch.results[k]["F_cmd"])))
                 out.runs.append(run)
                 key = (c.spec, m, spec)
                 if keep_signals and key not in out.signals:
@@ -85,6 +87,8 @@ def compare(p, controllers, masses, roads=("iso8608:C",), seeds=(1, 2, 3), durat
                 sel = [r for r in out.runs if r["controller"] == c.spec and r["m_C"] == m and r["road"] == spec]
                 agg = {n: float(np.mean([r[n] for r in sel])) for n in METRICS[:3]}
                 agg["max_abs_F_act"] = max(r["max_abs_F_act"] for r in sel)
+                if keep_signals:
+                    agg["max_abs_F_cmd"] = max(r["max_abs_F_cmd"] for r in sel)
                 out.table.append({"controller": c.spec, "m_C": m, "road": spec, **agg, "seeds": len(sel),
                                   "stable": all(r["stable"] for r in sel)})
     _add_ratios(out)
@@ -133,11 +137,11 @@ def rig_check(p, controller, masses=(45.0, 85.0, 125.0), seeds=(1, 2, 3), durati
     """The issue's nonlinear-rig criteria for ``controller``: 10 s of ISO 8608 class C at 10 m/s,
     three seeds, at 45/85/125 kg; per mass (seed means) RMS chassis acceleration at least 20 %
     below passive and below velocity:-3000, RMS travel and dynamic tyre load at most 10 % above
-    passive, |F_act| inside the actuator's force limit; and every run settled, also with the
+    passive, the commanded force inside the actuator's force limit; and every run settled, also with the
     strut's spring and damper rates at the +-corner corners."""
     ctrl = parse_controller_spec(controller)
     specs = ["passive", "velocity:-3000", ctrl]
-    cmp = compare(p, specs, masses, ["iso8608:C"], seeds, duration, speed, threads=threads, keep_signals=False)
+    cmp = compare(p, specs, masses, ["iso8608:C"], seeds, duration, speed, threads=threads, keep_signals=True)
     mine = [r for r in cmp.table if r["controller"] == ctrl.spec]
     where = lambda r: f"at {r['m_C']:g} kg"
     crit = {}
@@ -148,8 +152,9 @@ def rig_check(p, controller, masses=(45.0, 85.0, 125.0), seeds=(1, 2, 3), durati
     for n, label in (("rms_travel", "RMS travel / passive"), ("rms_tyre", "RMS dynamic tyre load / passive")):
         v, r = _worst(mine, lambda r, n=n: r[f"{n}_vs_passive"])
         crit[label] = (v <= 1.1, v, 1.1, where(r))
-    v, r = _worst(mine, lambda r: r["max_abs_F_act"])
-    crit["max |F_act| [N]"] = (v <= p.actuator.force_max, v, p.actuator.force_max, where(r))
+    # the command, not F_act: the actuator model clips F_act at the limit, so F_act cannot tell
+    v, r = _worst(mine, lambda r: r["max_abs_F_cmd"])
+    crit["max |F_cmd| [N]"] = (v <= p.actuator.force_max, v, p.actuator.force_max, where(r))
     unsettled = [r for r in mine if not r["stable"]]
     crit["runs not settled (nominal strut)"] = (not unsettled, len(unsettled), 0, "")
     n_bad, first = 0, ""
@@ -182,6 +187,9 @@ def add_arguments(parser) -> None:
     a("--rig", metavar="TOML", help="rig parameter file (default: the paper's rig)")
     a("--out", metavar="DIR", help="write runs.csv, the overlaid time plots and rms_vs_mass.png here")
     a("--json", action="store_true", help="print the table as JSON")
+    a("--check", metavar="SPEC",
+      help="instead: issue 10's rig check of one controller against passive and velocity:-3000 (ISO 8608 C, "
+           "the --mass, --seeds, --duration given; strut corners +-40 %%); exit 1 if a criterion fails")
 
 
 def _seeds(text: str) -> list[int]:
@@ -205,6 +213,17 @@ def run(args) -> int:
     from qcar.report import compare_table, plot_compare_time, plot_rms_vs_mass
 
     p = qcar.Params.from_toml(args.rig) if args.rig else qcar.Params.testrig()
+    if args.check is not None:
+        chk = rig_check(p, args.check, parse_masses(args.mass), _seeds(args.seeds), args.duration, args.speed,
+                        threads=args.threads)
+        if args.json:
+            print(json.dumps({"controller": chk.controller, "passed": chk.passed,
+                              "criteria": {k: {"passed": v[0], "value": float(v[1]), "limit": float(v[2]),
+                                               "where": v[3]} for k, v in chk.criteria.items()}}, indent=2))
+        else:
+            print(compare_table(chk.comparison.table))
+            print("\n".join(chk.lines()))
+        return 0 if chk.passed else 1
     specs = args.controller or ["passive", "velocity:-3000"]
     ctrls = [parse_controller_spec(c) for c in specs]          # bad specs fail before any run
     masses, seeds = parse_masses(args.mass), _seeds(args.seeds)
