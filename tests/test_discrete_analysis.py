@@ -60,7 +60,7 @@ def test_discretised_lft_against_the_exact_zoh_loop_at_the_corners(rig, spec):
     mid-points of (delta_TP, delta_c, delta_d) with 40 % strut uncertainty, the poles of
     F_u(zoh(M), delta) against the exact ZOH loop of the continuous plant at those values."""
     ctrl = parse_controller_spec(spec)
-    plant = U._plant_for(rig, PAPER, U.controller_inputs(ctrl), "reduced", 2)
+    plant = U.controller_plant(rig, PAPER, ctrl)
     cl = U.discrete_closed_loop(rig, plant, PAPER, ctrl)
     worst_rho = 0.0
     for dtp, dc, dd in itertools.product((-1.0, 0.0, 1.0), repeat=3):

@@ -103,7 +103,7 @@ def analyse_controller(args, p, ctrl, quiet: bool = False, Ts: float = 1e-3):
     from qcar import uncertainty as U
 
     spec = _spec(args, p)
-    plant = U.plant_lfr(p, spec, args.lfr, order=args.order, outputs=tuple(U.controller_inputs(ctrl)))
+    plant = U.controller_plant(p, spec, ctrl, args.lfr, order=args.order)
     if not quiet:
         print(f"qcar: {ctrl.spec} sampled at Ts = {Ts:g} s, {args.lfr} LFR, {args.freqs} frequencies ...",
               file=sys.stderr, flush=True)

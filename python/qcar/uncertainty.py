@@ -26,12 +26,12 @@ import numpy as np
 
 from qcar.linear import INPUTS, STATES, _check_names, _check_outputs, actuator_model, jacobian, loop_delay_model, sensor_model
 from qcar.params import Params, ParamsError
-from qcar.robust import UncertainSystem, UReal, lft, robstab, ultidyn
+from qcar.robust import ULTIDyn, UncertainSystem, UReal, lft, robstab, ultidyn
 
 __all__ = ["UncertaintySpec", "TrimData", "EntryFit", "trim_data", "fit_entries", "fit_report",
            "paper_lfr", "reduced_lfr", "PlantLFR", "input_weight", "actuator_lfr", "closed_loop",
            "rs_setup", "rp_setup", "analyse", "gridded_analysis", "delta_tp", "mass_of",
-           "controller_inputs", "controller_ss", "zoh", "sensed_plant", "discrete_closed_loop",
+           "controller_inputs", "controller_ss", "controller_plant", "zoh", "sensed_plant", "discrete_closed_loop",
            "analyse_controller", "exact_discrete_loop", "discrete_omega"]
 
 TP, DC, DD, DACT = "delta_TP", "delta_c", "delta_d", "Delta_act"
@@ -821,8 +821,9 @@ def sensed_plant(p: Params, plant: PlantLFR, spec: UncertaintySpec, sensors, pad
     return meas * G
 
 
-def _plant_for(p, spec, sensors, kind, order):
-    return plant_lfr(p, spec, kind, order=order, outputs=tuple(sensors), inputs=("F_act",))
+def controller_plant(p: Params, spec: UncertaintySpec, ctrl, kind: str = "reduced", order: int = 2) -> PlantLFR:
+    """The plant LFR (kind "paper" or "reduced") with the outputs ``ctrl`` measures."""
+    return plant_lfr(p, spec, kind, order=order, outputs=tuple(controller_inputs(ctrl)), inputs=("F_act",))
 
 
 def discrete_closed_loop(p: Params, plant: PlantLFR, spec: UncertaintySpec, ctrl, Ts: float = 1e-3,
@@ -854,7 +855,7 @@ def analyse_controller(p: Params, spec: UncertaintySpec, ctrl, kind: str = "redu
     """Robust stability of any qcar.controllers controller (velocity feedback, a state-space
     file, passive) on the sampled-data loop over spec.m_range; robstab on the unit circle."""
     spec.check(p)
-    plant = plant or _plant_for(p, spec, controller_inputs(ctrl), kind, order)
+    plant = plant or controller_plant(p, spec, ctrl, kind, order)
     cl = discrete_closed_loop(p, plant, spec, ctrl, Ts, pade_order)
     omega = discrete_omega(Ts) if omega is None else np.asarray(omega, float)
     res = robstab(cl, omega, fixed=fixed, progress=progress, **sweep_kw)
@@ -870,8 +871,8 @@ def exact_discrete_loop(p: Params, plant: PlantLFR, spec: UncertaintySpec, ctrl,
 
     sensors = controller_inputs(ctrl)
     G = sensed_plant(p, plant, spec, sensors, pade_order)
-    vals = {n: values.get(n, 0.0) if not hasattr(a, "ny") else np.zeros((a.ny, a.nu))
-            for n, a in G.uncertainty.items()}
+    # atoms not given are at their nominal 0 (a dynamic one as the zero matrix)
+    vals = {n: np.zeros((a.ny, a.nu)) if isinstance(a, ULTIDyn) else 0.0 for n, a in G.uncertainty.items()}
     vals.update({n: v for n, v in values.items() if n in G.uncertainty})
     Gc = G.evaluate(vals)
     Gd = ct.c2d(Gc, Ts, method="zoh")
