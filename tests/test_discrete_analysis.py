@@ -8,7 +8,7 @@ from scipy.optimize import linear_sum_assignment
 
 import qcar
 from qcar import uncertainty as U
-from qcar.controllers import parse_controller_spec
+from qcar.controllers import DiscreteStateSpace, parse_controller_spec
 
 from test_loop import _linear_model, _zoh
 
@@ -54,12 +54,19 @@ def test_nominal_discrete_loop_is_the_simulated_loop(rig):
     assert _eig_gap(U.exact_discrete_loop(p, plant, spec, ctrl, {}, Ts), M) < 1e-9
 
 
-@pytest.mark.parametrize("spec", ["velocity:-3000", "rig/controllers/example_ss.toml"])
+def three_sensor_controller(rig):
+    """Acceleration, arm angle (design point 85 kg) and filtered velocity: every sensor path."""
+    return DiscreteStateSpace(A=[[0.73]], B=[[0.0, 0.0, 0.27]], C=[[-2000.0]], D=[[-20.0, 300.0, 0.0]], Ts=1e-3,
+                              y_trim=[0.0, qcar.trim(rig, 85.0).phi0, 0.0])
+
+
+@pytest.mark.parametrize("spec", ["velocity:-3000", "rig/controllers/example_ss.toml", "three sensors"])
 def test_discretised_lft_against_the_exact_zoh_loop_at_the_corners(rig, spec):
     """The one approximation (the LFT's w/z channels sampled and held): at all 27 corners and
     mid-points of (delta_TP, delta_c, delta_d) with 40 % strut uncertainty, the poles of
-    F_u(zoh(M), delta) against the exact ZOH loop of the continuous plant at those values."""
-    ctrl = parse_controller_spec(spec)
+    F_u(zoh(M), delta) against the exact ZOH loop of the continuous plant at those values.
+    (The acceleration path, with delta_TP in its feedthrough, has the largest pole gap.)"""
+    ctrl = three_sensor_controller(rig) if spec == "three sensors" else parse_controller_spec(spec)
     plant = U.controller_plant(rig, PAPER, ctrl)
     cl = U.discrete_closed_loop(rig, plant, PAPER, ctrl)
     worst_rho = 0.0
@@ -68,7 +75,7 @@ def test_discretised_lft_against_the_exact_zoh_loop_at_the_corners(rig, spec):
         approx = np.asarray(cl.evaluate({**vals, U.DACT: np.zeros((1, 1))}).A)
         exact = U.exact_discrete_loop(rig, plant, PAPER, ctrl, vals)
         gap = _eig_gap(approx, exact)
-        assert gap < (1e-10 if vals == {U.TP: 0.0, U.DC: 0.0, U.DD: 0.0} else 1e-3), (vals, gap)
+        assert gap < (1e-10 if vals == {U.TP: 0.0, U.DC: 0.0, U.DD: 0.0} else 2e-3), (vals, gap)
         rho = lambda X: np.abs(np.linalg.eigvals(X)).max()
         worst_rho = max(worst_rho, abs(rho(approx) - rho(exact)))
     assert worst_rho < 1e-4   # against margins 1 - rho of 5e-3 and more at these points
