@@ -223,13 +223,10 @@ def test_a_fifo_a_device_and_a_huge_file_are_refused_without_reading_them(keys, 
 
 
 def test_certify_bad_input(keys, tmp_path, capsys):
-    ss = tmp_path / "c.toml"
-    ss.write_text('[controller]\ntype = "statespace"\nTs = 0.001\nA = [[0.5]]\nB = [[1, 0, 0]]\n'
-                  'C = [[1]]\nD = [[0, 0, 0]]\n')
     key = ["--key", str(keys / "lab.key")]
     out = ["--out", str(tmp_path / "x.json")]
-    assert main(["certify", "--controller", str(ss), *key, *out]) == 2
-    assert "velocity feedback" in capsys.readouterr().err
+    assert main(["certify", "--controller", "passive", *key, *out]) == 2
+    assert "the passive rig needs no certificate" in capsys.readouterr().err
     assert main(["certify", "--controller", "velocity:-3000", "--mass", "125:45", *key, *out]) == 2
     assert "reversed" in capsys.readouterr().err
     assert main(["certify", "--controller", "velocity:-3000", "--key", str(keys / "lab.pub"),

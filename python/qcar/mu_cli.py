@@ -1,16 +1,21 @@
-"""``qcar mu``: robust-stability analysis of F_act = R z_C_dot over a payload range.
+"""``qcar mu``: robust-stability analysis of a controller over a payload range.
 
-    qcar mu --gain R --mass 45:125 [--param-unc 0.4] [--input-unc 0.2] [--lfr paper|reduced]
-            [--plot out.png] [--json]
+    qcar mu (--gain R | --controller SPEC)... --mass 45:125 [--param-unc 0.4] [--input-unc 0.2]
+            [--lfr paper|reduced] [--plot out.png] [--json] [--check]
+
+``--gain R`` is the paper's set-up (F_act = R z_C_dot, the digital loop as a 1.5 Ts Padé delay);
+``--controller SPEC`` analyses any controller exactly as it runs (sampled at Ts, ZOH, one sample of
+compute delay, on the unit circle). Both repeat; --plot overlays every analysis.
 """
 from __future__ import annotations
 
 import json
 import math
+import sys
 
 from qcar.progress import Bar
 
-__all__ = ["add_arguments", "add_analysis_arguments", "analyse_gain", "run", "parse_range"]
+__all__ = ["add_arguments", "add_analysis_arguments", "analyse_gain", "analyse_controller", "run", "parse_range"]
 
 
 MAX_FREQS = 5000  # each frequency costs a mussv run (~0.1 s): 5000 is already minutes
@@ -21,15 +26,18 @@ class MuCliError(ValueError):
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--gain", required=True, action="append", metavar="R",
-                        help="velocity-feedback gain R [N s/m] in F_act = R z_C_dot (the paper's R < 0); "
-                             "repeatable: one analysis each, overlaid in --plot")
+    parser.add_argument("--gain", action="append", default=[], metavar="R",
+                        help="velocity-feedback gain R [N s/m] in F_act = R z_C_dot (the paper's R < 0), "
+                             "analysed as the paper does (the digital loop as a 1.5 Ts Pade delay); repeatable")
+    parser.add_argument("--controller", action="append", default=[], metavar="SPEC",
+                        help="any controller (velocity:R or a state-space .toml) analysed exactly as it runs: "
+                             "sampled at Ts, ZOH, one sample of compute delay, on the unit circle; repeatable")
     add_analysis_arguments(parser)
     parser.add_argument("--plot", metavar="PNG", help="draw the mu bounds over frequency (paper Fig. 9 style; "
                                                        "the upper bound fully optimised at every frequency)")
     parser.add_argument("--json", action="store_true",
                         help="print JSON (one object per gain, with the frequency grid and both bounds)")
-    parser.add_argument("--check", action="store_true", help="exit 1 unless every gain is robustly stable")
+    parser.add_argument("--check", action="store_true", help="exit 1 unless every controller is robustly stable")
 
 
 def add_analysis_arguments(parser) -> None:
@@ -90,6 +98,42 @@ def analyse_gain(args, p, R: float, quiet: bool = False, **sweep_kw):
 
     from qcar import uncertainty as U
 
+    spec = _spec(args, p)
+    plant = U.plant_lfr(p, spec, args.lfr, order=args.order)
+    omega = np.geomspace(1.0, 3000.0, args.freqs)
+    a = _with_bar(f"mu, R = {R:g}, {args.lfr} LFR", quiet,
+                  lambda bar: U.analyse(p, spec, R, plant=plant, omega=omega, progress=bar, **sweep_kw))
+    return _summary(a, R, spec, args.lfr, plant), a
+
+
+def analyse_controller(args, p, ctrl, quiet: bool = False, Ts: float = 1e-3, **sweep_kw):
+    """The sampled-data robust-stability analysis of any controller for the options in ``args``.
+    Returns (summary dict, analysis)."""
+    from qcar import uncertainty as U
+
+    spec = _spec(args, p)
+    plant = U.controller_plant(p, spec, ctrl, args.lfr, order=args.order)
+    a = _with_bar(f"mu, {ctrl.spec} at Ts = {Ts:g} s, {args.lfr} LFR", quiet,
+                  lambda bar: U.analyse_controller(p, spec, ctrl, plant=plant, omega=U.discrete_omega(Ts, args.freqs),
+                                                   Ts=Ts, progress=bar, **sweep_kw))
+    out = _summary(a, getattr(ctrl, "R", None), spec, args.lfr, plant)
+    out.update(controller=ctrl.spec, Ts=Ts, loop="sampled-data: ZOH, one-sample compute delay, unit circle")
+    return out, a
+
+
+def _with_bar(label: str, quiet: bool, work):
+    bar = None if quiet else Bar(label, unit="freq", cumulative=True)
+    try:
+        return work(bar)
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def _spec(args, p):
+    """The uncertainty spec of the options in ``args``, every option checked."""
+    from qcar import uncertainty as U
+
     m_range = parse_range(args.mass, p)
     _check_level("--param-unc", args.param_unc)
     _check_level("--input-unc", args.input_unc)
@@ -98,17 +142,8 @@ def analyse_gain(args, p, R: float, quiet: bool = False, **sweep_kw):
     if not 0 <= args.order <= 2:  # the paper LFR fits 2 order + 1 coefficients to 5 trim points
         raise MuCliError(f"--order {args.order}: the paper LFR's five trim points determine a rational fit of "
                          "order 0, 1 or 2")
-    spec = U.UncertaintySpec(m_range=m_range, eta_c=args.param_unc, eta_d=args.param_unc,
+    return U.UncertaintySpec(m_range=m_range, eta_c=args.param_unc, eta_d=args.param_unc,
                              input_unc=args.input_unc)
-    plant = U.plant_lfr(p, spec, args.lfr, order=args.order)
-    omega = np.geomspace(1.0, 3000.0, args.freqs)
-    bar = None if quiet else Bar(f"mu, R = {R:g}, {args.lfr} LFR", unit="freq", cumulative=True)
-    try:
-        a = U.analyse(p, spec, R, plant=plant, omega=omega, progress=bar, **sweep_kw)
-    finally:
-        if bar is not None:
-            bar.close()
-    return _summary(a, R, spec, args.lfr, plant), a
 
 
 def run(args) -> int:
@@ -116,7 +151,12 @@ def run(args) -> int:
     import qcar
 
     p = qcar.Params.from_toml(args.rig) if args.rig else qcar.Params.testrig()
+    if not (args.gain or args.controller):
+        raise MuCliError("qcar mu needs --gain R or --controller SPEC (each repeatable)")
     gains = [_gain(g) for g in args.gain]
+    ctrls = [qcar.controllers.parse_controller_spec(c) for c in args.controller]
+    if any(isinstance(c, qcar.controllers.Passive) for c in ctrls):
+        raise MuCliError("--controller passive: the passive rig has no feedback loop to analyse")
     if args.plot:
         from qcar.outfiles import check_output
 
@@ -125,11 +165,12 @@ def run(args) -> int:
     # (not the cheap screening bound the verdict does not need away from the peak).
     sweep_kw = dict(screen_maxiter=None) if args.plot else {}
     results = [analyse_gain(args, p, R, quiet=args.json, **sweep_kw) for R in gains]
+    results += [analyse_controller(args, p, c, quiet=args.json, **sweep_kw) for c in ctrls]
     if args.plot:
         from qcar.report import plot_mu_bounds
 
         m_range = results[0][0]["mass_range"]
-        plot_mu_bounds([(f"R = {o['gain']:g} N s/m", a.omega, a.upper, a.lower) for o, a in results], args.plot,
+        plot_mu_bounds([(_label(o), a.omega, a.upper, a.lower) for o, a in results], args.plot,
                        title=f"m_C in [{m_range[0]:g}, {m_range[1]:g}] kg, {args.lfr} LFR")
     if args.json:
         objs = [dict(o, frequency_rad_s=a.omega.tolist(), mu_upper=_finite_list(a.upper),
@@ -141,6 +182,10 @@ def run(args) -> int:
     if args.check and not all(o["robustly_stable"] for o, _ in results):
         return 1
     return 0
+
+
+def _label(o) -> str:
+    return f"{o['controller']} (sampled at Ts = {o['Ts']:g} s)" if "controller" in o else f"R = {o['gain']:g} N s/m"
 
 
 def _finite_list(values) -> list:
@@ -163,7 +208,7 @@ def _summary(a, R, spec, kind, plant) -> dict:
 
 def _print(o) -> None:
     verdict = "robustly stable" if o["robustly_stable"] else "NOT robustly stable"
-    print(f"R = {o['gain']:g} N s/m, m_C in [{o['mass_range'][0]:g}, {o['mass_range'][1]:g}] kg, "
+    print(f"{_label(o)}, m_C in [{o['mass_range'][0]:g}, {o['mass_range'][1]:g}] kg, "
           f"{o['lfr']} LFR (Delta size {o['lfr_size']}: {o['lfr_blocks']})")
     if not o["nominally_stable"]:
         print("  the nominal closed loop (mid-range mass) is unstable: mu is infinite")

@@ -123,7 +123,7 @@ class Session:
                  watchdog_cycles: int = 5, sensor_loss_cycles: int = 5,
                  ramp_rate: float | None = None, dbc=None, gate: GateDecision | None = None,
                  describe: dict | None = None, on_cycle=None, drop_sensor=None, status=None,
-                 rig_path=None, y_trim=None, rt_priority: int = 10):
+                 rig_path=None, rt_priority: int = 10):
         if node not in NODES:
             raise ValueError(f"--node {node!r}: allowed: {', '.join(NODES)}")
         if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
@@ -162,7 +162,7 @@ class Session:
         self.gate = gate or GateDecision(False, True, None, "no certificate check (Python API)")
         self.describe = describe or {}
         self.on_cycle, self.drop_sensor, self.status = on_cycle, drop_sensor, status
-        self.rig_path, self.y_trim = rig_path, y_trim
+        self.rig_path = rig_path
         # The rig file as it is now, when the run is set up (not when it ends).
         self.rig_sha256 = (hashlib.sha256(Path(rig_path).read_bytes()).hexdigest()
                            if rig_path is not None else None)
@@ -219,14 +219,12 @@ class Session:
             if self.node in ("all", "plant"):
                 self.plant = qcar.Plant(self.params, m_C=self.mass, road=self.road, Ts=self.Ts,
                                         dt=self.dt, solver="fixed", seed=self.seed)
-            y_trim = self.y_trim
-            if y_trim is None and self.node in ("all", "controller"):
-                y_trim = self.plant.y_trim if self.plant is not None else self._trim_outputs()
         except ValueError as exc:
             raise ValueError(f"the plant (--rig, --mass, --road, --Ts, --dt): {exc}") from exc
         if self.node in ("all", "controller"):
             try:
-                self.runtime = self.controller.runtime(self.Ts, y_trim)
+                # the controller's own design point (qcar.controllers), never the payload's trim
+                self.runtime = self.controller.runtime(self.Ts)
             except ValueError as exc:
                 raise ValueError(f"--controller: {exc}") from exc
 
@@ -241,12 +239,6 @@ class Session:
         return ControllerNode(bus, self.protocol, self.runtime, self.n_ticks, self.Ts,
                               SensorMonitor(self.sensor_loss_cycles), table, self._buslog.write,
                               force_limit=self.force_limit, announce=self.gate.announce)
-
-    def _trim_outputs(self):
-        """Sensor values at the trim point, for a controller process without the plant."""
-        import numpy as np
-        import qcar
-        return np.array([0.0, qcar.trim(self.params, m_C=self.mass).phi0, 0.0])
 
     def _make_clock(self):
         if self.node == "plant":
