@@ -1,0 +1,302 @@
+"""A campaign as data: the TOML file, the certificate it checks, and its cases.
+
+A campaign draws samples of the certificate's uncertain model with ``qcar.robust.usample``
+(the real atoms delta_TP, delta_c, delta_d; the corners of their cube first), converts each
+to engineering units (trim-point mass m_C, strut rates c_C0, d_C0) and runs every controller x
+road x seed on the nonlinear rig with those values. One sample is one chunk: one rig
+parameter set, so one C++ batch call.
+"""
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+import tomllib
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+__all__ = ["CampaignError", "Campaign", "Chunk", "load", "from_dict", "chunks", "sample_params",
+           "certificate_facts", "build_roads"]
+
+
+class CampaignError(ValueError):
+    """A campaign file, certificate or results directory that cannot be used (exit code 2)."""
+
+
+_KEYS = {
+    "": {"name", "rig", "certificate", "controllers", "masses", "struts", "roads", "run"},
+    "masses": {"range"},
+    "struts": {"param_unc", "input_unc", "lfr", "samples", "seed", "corners"},
+    "roads": {"specs", "seeds", "speed"},
+    "run": {"duration", "Ts", "dt", "noise_seed", "settle", "solver"},
+}
+_FROM_CERTIFICATE = ("param_unc", "input_unc", "lfr")
+
+
+@dataclass(frozen=True)
+class Campaign:
+    """Everything that decides the results (what `--resume` checks is unchanged)."""
+
+    name: str
+    rig: str | None                       # rig TOML path (None: the built-in test rig)
+    certificate: str | None
+    controllers: tuple
+    mass_range: tuple
+    param_unc: float = 0.0                # eta_c = eta_d of the uncertain model
+    input_unc: float = 0.05               # not sampled (a dynamic Delta); recorded for the verdict
+    lfr: str = "reduced"
+    samples: int = 20                     # random draws besides the corners
+    seed: int = 1
+    corners: bool = True
+    roads: tuple = ("iso8608:C",)
+    seeds: tuple = (1,)
+    speed: float = 10.0
+    duration: float = 5.0
+    Ts: float = 1e-3
+    dt: float = 1e-4
+    noise_seed: int = 0
+    settle: float = 2.0
+    solver: str = "fixed"
+
+    def digest(self) -> str:
+        return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:16]
+
+    def params(self):
+        import qcar
+
+        return qcar.Params.from_toml(self.rig) if self.rig else qcar.Params.testrig()
+
+    def uncertainty(self):
+        from qcar.uncertainty import UncertaintySpec
+
+        return UncertaintySpec(m_range=tuple(self.mass_range), eta_c=self.param_unc, eta_d=self.param_unc,
+                               input_unc=self.input_unc)
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """One sample of the uncertain model in normalised and engineering units."""
+
+    index: int
+    corner: bool
+    deltas: dict = field(default_factory=dict)   # delta_TP, delta_c, delta_d
+    m_C: float = 0.0
+    c_C0: float = 0.0
+    d_C0: float = 0.0
+    c_bar: float = 0.0
+    d_bar: float = 0.0
+
+
+def _err(where, text):
+    return CampaignError(f"{where}: {text}")
+
+
+def load(path) -> Campaign:
+    """Reads a campaign TOML; relative rig/certificate paths are relative to the file."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise CampaignError(f"{path}: no such campaign file") from None
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as e:
+        raise CampaignError(f"{path}: not a readable TOML file ({e})") from None
+    for key in ("rig", "certificate"):
+        if isinstance(data.get(key), str):
+            data[key] = str((path.parent / data[key]).resolve())
+    return from_dict(data, where=str(path), default_name=path.stem)
+
+
+def from_dict(data: dict, where: str = "campaign", default_name: str = "campaign") -> Campaign:
+    """The campaign of a parsed TOML document; every bad value is a CampaignError naming its field."""
+    _check_keys(data, where)
+    cert = certificate_facts(data["certificate"]) if data.get("certificate") else None
+    struts, roads, run = data.get("struts", {}), data.get("roads", {}), data.get("run", {})
+    kw = {"name": _text(data.get("name", default_name), f"{where}: name"),
+          "rig": data.get("rig"), "certificate": data.get("certificate")}
+    if cert:
+        given = [k for k in _FROM_CERTIFICATE if k in struts]
+        if given:
+            raise _err(where, f"[struts] {', '.join(given)}: given by the certificate {cert['path']} "
+                              "(the campaign samples the model the certificate used); remove them")
+        kw.update(param_unc=cert["param_unc"], input_unc=cert["input_unc"], lfr=cert["lfr"])
+    ctrls = data.get("controllers", [cert["controller"]] if cert else None)
+    if not ctrls or not isinstance(ctrls, list) or not all(isinstance(c, str) for c in ctrls):
+        raise _err(where, f"controllers = {ctrls!r}: a list of controller specs (e.g. [\"velocity:-5000\"]), "
+                          "or a certificate to take it from")
+    kw["controllers"] = tuple(_controller_spec(c, where) for c in ctrls)
+    masses = data.get("masses", {}).get("range", cert["mass_range"] if cert else None)
+    kw["mass_range"] = _mass_range(masses, where)
+    for key, kind, lo, hi in (("param_unc", float, 0, 1), ("input_unc", float, 0, 1), ("samples", int, 0, 10 ** 7),
+                              ("seed", int, 0, 2 ** 63), ("corners", bool, None, None), ("lfr", str, None, None)):
+        if key in struts:
+            kw[key] = _value(struts[key], kind, lo, hi, f"{where}: [struts] {key}", hi_open=kind is float)
+    if kw.get("lfr", "reduced") not in ("reduced", "paper"):
+        raise _err(where, f"[struts] lfr = {kw['lfr']!r}: allowed are reduced, paper")
+    if "specs" in roads:
+        specs = roads["specs"]
+        if not (isinstance(specs, list) and specs and all(isinstance(s, str) for s in specs)):
+            raise _err(where, f"[roads] specs = {specs!r}: a non-empty list of road specs (e.g. [\"iso8608:C\"])")
+        kw["roads"] = tuple(specs)
+    if "seeds" in roads:
+        seeds = roads["seeds"]
+        if not (isinstance(seeds, list) and seeds and all(isinstance(s, int) and s >= 0 for s in seeds)):
+            raise _err(where, f"[roads] seeds = {seeds!r}: a non-empty list of integers >= 0")
+        kw["seeds"] = tuple(seeds)
+    if "speed" in roads:
+        kw["speed"] = _value(roads["speed"], float, 0, 1e3, f"{where}: [roads] speed", lo_open=True)
+    for key, lo, lo_open in (("duration", 0, True), ("Ts", 0, True), ("dt", 0, True), ("settle", 0, False)):
+        if key in run:
+            kw[key] = _value(run[key], float, lo, 1e5, f"{where}: [run] {key}", lo_open=lo_open)
+    if "noise_seed" in run:
+        kw["noise_seed"] = _value(run["noise_seed"], int, 0, 2 ** 63, f"{where}: [run] noise_seed")
+    if "solver" in run:
+        kw["solver"] = _value(run["solver"], str, None, None, f"{where}: [run] solver")
+    camp = Campaign(**kw)
+    _check_runnable(camp, where)
+    return camp
+
+
+def _check_keys(data, where):
+    for section, allowed in _KEYS.items():
+        table = data if not section else data.get(section, {})
+        if not isinstance(table, dict):
+            raise _err(where, f"[{section}] must be a table")
+        extra = set(table) - allowed
+        if extra:
+            name = f"[{section}] " if section else ""
+            raise _err(where, f"{name}unknown key(s) {sorted(extra)}; allowed: {', '.join(sorted(allowed))}")
+
+
+def _text(v, where):
+    if not isinstance(v, str) or not v.strip():
+        raise CampaignError(f"{where} = {v!r}: must be a non-empty string")
+    return v
+
+
+def _value(v, kind, lo, hi, where, lo_open=False, hi_open=False):
+    """v as ``kind`` inside [lo, hi] (open ends as asked), else one line naming the field."""
+    if kind is bool or kind is str:
+        if not isinstance(v, kind):
+            raise CampaignError(f"{where} = {v!r}: must be a {kind.__name__}")
+        return v
+    ok_type = isinstance(v, int) if kind is int else isinstance(v, (int, float))
+    if isinstance(v, bool) or not ok_type or not math.isfinite(v):
+        raise CampaignError(f"{where} = {v!r}: must be {'an integer' if kind is int else 'a number'}")
+    if v < lo or v > hi or (lo_open and v == lo) or (hi_open and v == hi):
+        interval = f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+        raise CampaignError(f"{where} = {v!r}: must be in {interval}")
+    return kind(v)
+
+
+def _controller_spec(text, where):
+    from qcar.controllers import parse_controller_spec
+
+    try:
+        return parse_controller_spec(text).spec
+    except ValueError as e:
+        raise _err(where, f"controllers: {e}") from None
+
+
+def _mass_range(v, where):
+    if not (isinstance(v, list) and len(v) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                        for x in v) and v[0] < v[1]):
+        raise _err(where, f"[masses] range = {v!r}: need [lo, hi] in kg with lo < hi (or a certificate)")
+    return (float(v[0]), float(v[1]))
+
+
+def _check_runnable(camp: Campaign, where):
+    """Rig, uncertainty, roads and run options checked before any work is done."""
+    from qcar.params import ParamsError
+    from qcar.plant import _check_options
+
+    try:
+        p = camp.params()
+        camp.uncertainty().check(p)
+        _check_options(p, camp.Ts, camp.dt, camp.solver, seed=camp.noise_seed)
+        build_roads(camp)
+    except (ParamsError, ValueError) as e:
+        raise _err(where, str(e)) from None
+    if camp.param_unc > 0 and (len(p.spring.table_compression) or len(p.damper.table_velocity)):
+        raise _err(where, "struts with tabulated spring/damper characteristics cannot be sampled yet "
+                          "(c_C0, d_C0 are linear rates); use param_unc = 0 or linear characteristics")
+
+
+def certificate_facts(path) -> dict:
+    """What a campaign needs from a μ certificate JSON: controller, mass range, uncertainty, verdict.
+    (A local adapter: the certificate module may change its API, this file format is the contract.)"""
+    from qcar import certificate
+
+    try:
+        cert = certificate.load(path)
+    except ValueError as e:
+        raise CampaignError(str(e)) from None
+    unc = cert.get("uncertainty", {})
+    try:
+        facts = {"path": str(path), "controller": str(cert["controller"]),
+                 "mass_range": [float(m) for m in cert["mass_range"]],
+                 "param_unc": float(unc["param_unc"]), "input_unc": float(unc["input_unc"]),
+                 "lfr": str(unc.get("lfr", "reduced")), "mu_upper_peak": cert["mu_upper_peak"],
+                 "robustly_stable": bool(cert["robustly_stable"]),
+                 "params_sha256": cert.get("rig", {}).get("params_sha256")}
+    except (KeyError, TypeError, ValueError) as e:
+        raise CampaignError(f"{path}: certificate lacks or garbles {e} (controller, mass_range, "
+                            "uncertainty.param_unc/input_unc)") from None
+    return facts
+
+
+# ------------------------------------------------------------------------------------------
+# samples and the rig of each
+# ------------------------------------------------------------------------------------------
+def chunks(camp: Campaign) -> list[Chunk]:
+    """The corners of the real atoms' cube (if asked), then ``samples`` usample draws of the
+    certificate's uncertain plant model, in engineering units."""
+    from qcar import uncertainty as U
+    from qcar.robust import usample
+
+    p, spec = camp.params(), camp.uncertainty()
+    model = U.plant_lfr(p, spec, camp.lfr).sys
+    names = sorted(n for n, a in model.uncertainty.items() if hasattr(a, "lo"))  # the real atoms
+    draws = []
+    if camp.corners:
+        draws += [(True, dict(zip(names, signs))) for signs in itertools.product((-1.0, 1.0), repeat=len(names))]
+    draws += [(False, {n: float(vals[n]) for n in names}) for _, vals in usample(model, camp.samples, camp.seed)]
+    out = []
+    for i, (corner, deltas) in enumerate(draws):
+        eng = U.worst_parameters(p, spec, deltas)   # normalised -> engineering (eq. 15, 18)
+        out.append(Chunk(i, corner, {k: float(deltas.get(k, 0.0)) for k in ("delta_TP", "delta_c", "delta_d")},
+                         eng["m_C"], eng["c_C0"], eng["d_C0"],
+                         _ratio(eng["c_C0"], spec.eta_c, eng["delta_c"]),
+                         _ratio(eng["d_C0"], spec.eta_d, eng["delta_d"])))
+    return out
+
+
+def _ratio(value, eta, delta):
+    return value / (1 + eta * delta)
+
+
+def sample_params(p, m_C: float, c_C0: float, d_C0: float):
+    """The rig with spring rate c_C0 and strut damping d_C0 (damper + the friction's viscous part,
+    as the linear model counts it), its free length set so that the trim at m_C is the nominal
+    rig's (the uncertain model varies the rates at fixed trim points)."""
+    import qcar
+
+    tr = qcar.trim(p, m_C)
+    visc = p.friction.d_visc if p.friction.model != "none" else 0.0
+    if d_C0 - visc < 0:
+        raise CampaignError(f"d_C0 = {d_C0:g} N s/m is below the friction's viscous part {visc:g} N s/m")
+    return p.replace(**{"spring.c": c_C0, "damper.d": d_C0 - visc, "spring.free_length": tr.l_S0 + tr.F_S0 / c_C0})
+
+
+def build_roads(camp: Campaign) -> list:
+    """Road spec x seed (a road that does not depend on the seed, e.g. a bump, once)."""
+    from qcar.roads import parse_road_spec
+
+    roads, seen = [], set()
+    for spec in camp.roads:
+        for seed in camp.seeds:
+            r = parse_road_spec(spec, duration=camp.duration, seed=seed, speed=camp.speed)
+            if r.name not in seen:
+                seen.add(r.name)
+                roads.append((spec, seed if "seed" in r.name else None, r))
+    return roads
