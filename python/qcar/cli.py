@@ -321,6 +321,13 @@ def build_parser() -> argparse.ArgumentParser:
     mu = sub.add_parser("mu", help="mu robust-stability analysis of F_act = R z_C_dot over a payload range")
     mu_cli.add_arguments(mu)
     mu.set_defaults(func=mu_cli.run)
+
+    from qcar import campaign_cli  # Monte Carlo campaigns on Dask (qcar.campaign)
+
+    cp = sub.add_parser("campaign", help="Monte Carlo campaigns of a certified controller on Dask, their verdict, "
+                                         "the stability map")
+    campaign_cli.add_arguments(cp)
+    cp.set_defaults(func=campaign_cli.run)
     return parser
 
 

@@ -91,11 +91,10 @@ def _done(out: Path) -> set[int]:
     return {int(f.stem.split("-")[1]) for f in (Path(out) / "chunks").glob("chunk-*.parquet")}
 
 
-def _prepare(camp: Campaign, out: Path, resume: bool, n_chunks: int, per_chunk: int) -> set[int]:
+def _prepare(camp: Campaign, out: Path, resume: bool) -> set[int]:
     """Checks the results directory (a resume must be of the same campaign) and returns the
-    chunks already done."""
-    meta = out / "campaign.json"
-    if meta.exists():
+    chunks already done; writes nothing."""
+    if (out / "campaign.json").exists():
         old = read_campaign(out)
         if old.get("digest") != camp.digest():
             raise CampaignError(f"{out}: holds results of a different campaign ({old.get('campaign', {}).get('name')!r},"
@@ -105,14 +104,22 @@ def _prepare(camp: Campaign, out: Path, resume: bool, n_chunks: int, per_chunk: 
             raise CampaignError(f"{out}: holds {len(done)} finished chunks; use --resume to finish the campaign "
                                 "or another directory")
         return done
-    if out.exists() and any(out.iterdir()):
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise CampaignError(f"{out}: exists and is not a campaign results directory")
+    if not out.resolve().parent.is_dir():
+        raise CampaignError(f"{out}: the directory {out.resolve().parent} does not exist")
+    return set()
+
+
+def _write_meta(camp: Campaign, out: Path, n_chunks: int, per_chunk: int) -> None:
+    meta = out / "campaign.json"
+    if meta.exists():
+        return
     (out / "chunks").mkdir(parents=True, exist_ok=True)
     tmp = meta.with_suffix(".tmp")
     tmp.write_text(json.dumps({"campaign": asdict(camp), "digest": camp.digest(), "chunks": n_chunks,
                                "cases_per_chunk": per_chunk}, indent=2) + "\n", encoding="utf-8")
     os.replace(tmp, meta)
-    return set()
 
 
 def _write(out: Path, index: int, table: pa.Table) -> None:
@@ -124,37 +131,43 @@ def _write(out: Path, index: int, table: pa.Table) -> None:
 
 def run(camp: Campaign, out, scheduler: str = "local", workers: int = 2, resume: bool = False,
         progress: bool = True, client=None) -> dict:
-    """Runs the chunks not yet on disk; returns counts and the wall time."""
+    """Runs the chunks not yet on disk (on ``client``, or one from ``connect(scheduler, workers)``);
+    returns counts and the wall time."""
+    out = Path(out)
+    all_chunks = chunks(camp)
+    roads = build_roads(camp)
+    per = len(camp.controllers) * len(roads)
+    done = _prepare(camp, out, resume)
+    todo = [c for c in all_chunks if c.index not in done]
+    t0 = time.perf_counter()
+    if todo:
+        with (contextlib.nullcontext(client) if client is not None else connect(scheduler, workers)) as cl:
+            _write_meta(camp, out, len(all_chunks), per)
+            if progress:
+                print(f"qcar campaign: {len(all_chunks) * per} cases in {len(all_chunks)} chunks, {len(done)} done; "
+                      f"Dask dashboard {cl.dashboard_link}", file=sys.stderr, flush=True)
+            _run_chunks(cl, camp, out, todo, roads, per, len(all_chunks), len(done), progress)
+    return {"cases": len(all_chunks) * per, "chunks": len(all_chunks), "chunks_before": len(done),
+            "chunks_run": len(todo), "seconds": time.perf_counter() - t0}
+
+
+def _run_chunks(client, camp, out, todo, roads, per, n_chunks, n_done, progress) -> None:
+    """Submits one task per chunk and writes each result as it arrives."""
     from distributed import as_completed
     from tqdm import tqdm
 
     from qcar.controllers import parse_controller_spec
 
-    out = Path(out)
-    todo_chunks = chunks(camp)
-    roads = build_roads(camp)
-    per = len(camp.controllers) * len(roads)
-    done = _prepare(camp, out, resume, len(todo_chunks), per)
-    todo = [c for c in todo_chunks if c.index not in done]
     p, ctrls = camp.params(), [parse_controller_spec(c) for c in camp.controllers]
-    t0 = time.perf_counter()
-    with (contextlib.nullcontext(client) if client is not None else connect(scheduler, workers)) as cl:
-        if progress:
-            print(f"qcar campaign: {len(todo_chunks) * per} cases in {len(todo_chunks)} chunks, {len(done)} done; "
-                  f"Dask dashboard {cl.dashboard_link}", file=sys.stderr, flush=True)
-        if todo:
-            road_f = cl.scatter(roads, broadcast=True, hash=False)
-            futs = [cl.submit(run_chunk, p, c, ctrls, road_f, camp, key=f"qcar-chunk-{camp.digest()}-{c.index}",
-                              pure=False) for c in todo]
-            with tqdm(total=len(todo_chunks) * per, initial=len(done) * per, unit="case", disable=not progress,
-                      file=sys.stderr) as bar:
-                for fut in as_completed(futs):
-                    table = fut.result()
-                    _write(out, int(table["chunk"][0].as_py()), table)
-                    fut.release()
-                    bar.update(per)
-    return {"cases": len(todo_chunks) * per, "chunks": len(todo_chunks), "chunks_before": len(done),
-            "chunks_run": len(todo), "seconds": time.perf_counter() - t0}
+    road_f = client.scatter(roads, broadcast=True, hash=False)
+    futs = [client.submit(run_chunk, p, c, ctrls, road_f, camp, key=f"qcar-chunk-{camp.digest()}-{c.index}",
+                          pure=False) for c in todo]
+    with tqdm(total=n_chunks * per, initial=n_done * per, unit="case", disable=not progress, file=sys.stderr) as bar:
+        for fut in as_completed(futs):
+            table = fut.result()
+            _write(out, int(table["chunk"][0].as_py()), table)
+            fut.release()
+            bar.update(per)
 
 
 def read_campaign(out) -> dict:

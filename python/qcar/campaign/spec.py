@@ -210,13 +210,15 @@ def _check_runnable(camp: Campaign, where):
     from qcar.params import ParamsError
     from qcar.plant import _check_options
 
-    try:
-        p = camp.params()
-        camp.uncertainty().check(p)
-        _check_options(p, camp.Ts, camp.dt, camp.solver, seed=camp.noise_seed)
-        build_roads(camp)
-    except (ParamsError, ValueError) as e:
-        raise _err(where, str(e)) from None
+    steps = (("rig", camp.params), ("[masses]/[struts]", lambda: camp.uncertainty().check(camp.params())),
+             ("[run]", lambda: _check_options(camp.params(), camp.Ts, camp.dt, camp.solver, seed=camp.noise_seed)),
+             ("[roads]", lambda: build_roads(camp)))
+    for name, step in steps:
+        try:
+            step()
+        except (ParamsError, ValueError) as e:
+            raise _err(where, f"{name}: {e}") from None
+    p = camp.params()
     if camp.param_unc > 0 and (len(p.spring.table_compression) or len(p.damper.table_velocity)):
         raise _err(where, "struts with tabulated spring/damper characteristics cannot be sampled yet "
                           "(c_C0, d_C0 are linear rates); use param_unc = 0 or linear characteristics")
