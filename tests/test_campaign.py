@@ -2,6 +2,7 @@
 give the certificate's verdict. Small campaigns (a few cases of a few seconds), 127.0.0.1 only."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -221,6 +222,8 @@ def test_certificate_fixes_the_uncertainty_and_resume_checks_the_campaign(tmp_pa
     assert "param_unc: given by the certificate" in capsys.readouterr().err
     camp = campaign.load(_write(tmp_path / "b.toml", 'certificate = "cert.json"\n[struts]\nsamples = 2\n'))
     assert (camp.controllers, camp.mass_range, camp.param_unc) == (("velocity:-5000",), (65.0, 105.0), 0.25)
+    other = campaign.load(_write(tmp_path / "c.toml", "[struts]\nsamples = 2\n"), certificate=cert)
+    assert dataclasses.replace(other, name=camp.name) == camp  # --certificate: as if the file named it
     ms = [c.m_C for c in campaign.chunks(camp)]
     assert len(ms) == 10 and min(ms) == 65.0 and max(ms) == 105.0
     assert main(["campaign", "run", str(tmp_path / "b.toml"), "--out", str(tmp_path / "r"), "--quiet"]) == 0

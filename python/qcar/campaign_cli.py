@@ -1,6 +1,7 @@
 """``qcar campaign``: Monte Carlo campaigns on Dask, their verdict, and the stability map.
 
-    qcar campaign run CAMPAIGN.toml --out RESULTS [--scheduler local|tcp://HOST:8786] [--workers 2] [--resume]
+    qcar campaign run CAMPAIGN.toml --out RESULTS [--certificate CERT.json] [--scheduler local|tcp://HOST:8786]
+                      [--workers 2] [--resume]
     qcar campaign report RESULTS [--certificate CERT.json] [--json]
     qcar campaign map --out MAP.png [--mass 45:125:10] [--mu-ranges 45:65,65:85,...] [--scheduler ...]
 """
@@ -18,6 +19,8 @@ def add_arguments(parser) -> None:
     r = sub.add_parser("run", allow_abbrev=False, help="run (or --resume) a campaign described by a TOML file")
     r.add_argument("campaign", metavar="CAMPAIGN.toml", help="campaign file (see docs/campaigns.md)")
     r.add_argument("--out", required=True, metavar="DIR", help="results directory (Parquet per chunk)")
+    r.add_argument("--certificate", metavar="CERT", help="certificate JSON (instead of the file's): its controller, "
+                                                         "mass range and uncertainty model")
     r.add_argument("--resume", action="store_true", help="finish the chunks missing in --out")
     _add_scheduler(r)
     r.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -62,7 +65,7 @@ def run(args) -> int:
 def cmd_run(args) -> int:
     from qcar import campaign
 
-    camp = campaign.load(args.campaign)
+    camp = campaign.load(args.campaign, certificate=args.certificate)
     res = campaign.run(camp, args.out, scheduler=args.scheduler, workers=args.workers, resume=args.resume,
                        progress=not args.quiet)
     print(f"qcar campaign {camp.name}: {res['cases']} cases in {res['chunks']} chunks; ran {res['chunks_run']} "

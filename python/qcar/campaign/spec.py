@@ -92,8 +92,9 @@ def _err(where, text):
     return CampaignError(f"{where}: {text}")
 
 
-def load(path) -> Campaign:
-    """Reads a campaign TOML; relative rig/certificate paths are relative to the file."""
+def load(path, certificate=None) -> Campaign:
+    """Reads a campaign TOML; relative rig/certificate paths are relative to the file.
+    ``certificate`` (a path) replaces the file's certificate."""
     path = Path(path)
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
@@ -104,6 +105,8 @@ def load(path) -> Campaign:
     for key in ("rig", "certificate"):
         if isinstance(data.get(key), str):
             data[key] = str((path.parent / data[key]).resolve())
+    if certificate:
+        data["certificate"] = str(Path(certificate).resolve())
     return from_dict(data, where=str(path), default_name=path.stem)
 
 
