@@ -22,6 +22,9 @@ def add_arguments(parser) -> None:
     add_analysis_arguments(parser)
     parser.add_argument("--plot", metavar="PNG", help="draw the mu bounds over frequency (paper Fig. 9 style)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    from qcar.campaign import mu_split  # --scheduler: mass sub-ranges on Dask workers
+
+    mu_split.add_arguments(parser)
 
 
 def add_analysis_arguments(parser) -> None:
@@ -103,6 +106,10 @@ def run(args) -> int:
 
     p = qcar.Params.from_toml(args.rig) if args.rig else qcar.Params.testrig()
     R = _gain(args.gain)
+    if getattr(args, "scheduler", None):
+        from qcar.campaign.mu_split import run_split
+
+        return run_split(args, p, R)
     out, a = analyse_gain(args, p, R, quiet=args.json)
     m_range = out["mass_range"]
     if args.plot:

@@ -1,12 +1,27 @@
 """Campaigns: thousands of nonlinear runs of a certified controller, on a Dask cluster.
 
-    spec      the campaign TOML, the certificate it samples, its chunks (usample draws)
-    run       chunks as Dask tasks (one C++ batch call each), Parquet per chunk, resume
-    verdict   the Monte Carlo verdict against a certificate
-    stability the stability map: nonlinear limit of R per mass beside the μ boundary
-"""
-from qcar.campaign.run import connect, read_campaign, read_results, run, run_chunk
-from qcar.campaign.spec import Campaign, CampaignError, Chunk, build_roads, certificate_facts, chunks, from_dict, load, sample_params
+    spec       the campaign TOML, the certificate it samples, its chunks (usample draws)
+    runner     chunks as Dask tasks (one C++ batch call each), Parquet per chunk, resume
+    verdict    the Monte Carlo verdict against a certificate
+    stability  the stability map: nonlinear limit of R per mass beside the μ boundary
+    mu_split   qcar mu --scheduler: mass sub-ranges as Dask tasks
 
-__all__ = ["Campaign", "CampaignError", "Chunk", "load", "from_dict", "chunks", "build_roads", "sample_params",
-           "certificate_facts", "connect", "run", "run_chunk", "read_results", "read_campaign"]
+Names load lazily, so that `qcar mu` does not import Dask and pyarrow unless it uses them.
+"""
+from importlib import import_module
+
+_PUBLIC = {
+    "Campaign": "spec", "CampaignError": "spec", "Chunk": "spec", "load": "spec", "from_dict": "spec",
+    "chunks": "spec", "build_roads": "spec", "sample_params": "spec", "certificate_facts": "spec",
+    "connect": "runner", "run": "runner", "run_chunk": "runner", "read_results": "runner", "read_campaign": "runner",
+}
+__all__ = sorted(_PUBLIC)
+
+
+def __getattr__(name):
+    module = _PUBLIC.get(name)
+    if module is None:
+        raise AttributeError(f"module 'qcar.campaign' has no attribute {name!r}")
+    value = getattr(import_module(f"qcar.campaign.{module}"), name)
+    globals()[name] = value
+    return value
