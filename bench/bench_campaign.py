@@ -24,6 +24,7 @@ def main() -> None:
     ap.add_argument("--blocks", type=int, default=10, help="interleaved blocks (10)")
     ap.add_argument("--roads", type=int, default=20, help="road seeds per sample = cases per chunk (20)")
     ap.add_argument("--duration", type=float, default=5.0, help="simulated seconds per case (5, + 2 s settling)")
+    ap.add_argument("--idle", type=float, default=10.0, help="seconds of idle-cost measurement (10)")
     args = ap.parse_args()
 
     from qcar import campaign
@@ -46,6 +47,8 @@ def main() -> None:
         startup = time.perf_counter() - t0
         print(f"LocalCluster(2 workers x 1 thread, 127.0.0.1) up in {startup:.2f} s; {args.blocks} blocks of "
               f"{per_block} cases ({samples + 8} chunks x {args.roads} roads), {args.duration:g} s + 2 s settling each")
+        idle = _idle_cpu_rate(client, args.idle)
+        print(f"idle Dask (client + scheduler + 2 workers, nothing to do): {idle:.3f} CPU-s per wall second")
         rows = []
         for b in range(args.blocks):
             camp = block_campaign(b)
@@ -76,7 +79,18 @@ def main() -> None:
     print(f"per case: {1e3 * ref_s / n:.2f} ms wall in-process, {1e3 * dask_s / n:.2f} ms wall on Dask; "
           f"{1e3 * cdask_s / n:.1f} CPU-ms per case on Dask ({args.duration:g} s + 2 s simulated) -> one core does "
           f"{n / cdask_s:.0f} cases/s")
+    print(f"  of Dask's extra CPU {cdask_s - cref_s:.1f} s, the idle event loops account for {idle * dask_s:.1f} s "
+          f"({idle:.3f} x {dask_s:.0f} s wall): the rest, {cdask_s - cref_s - idle * dask_s:.1f} s, is the per-chunk "
+          f"work ({1e3 * (cdask_s - cref_s - idle * dask_s) / (n / args.roads):.1f} ms per chunk of {args.roads} cases)")
     assert all(r[2] for r in rows), "Dask and in-process results differ"
+
+
+def _idle_cpu_rate(client, seconds: float) -> float:
+    """CPU seconds per wall second that the client, scheduler and workers burn with nothing to
+    do (heartbeats, the workers' profiler): a cost that grows with wall time, not with work."""
+    c, cw, t = time.process_time(), _worker_cpu(client), time.perf_counter()
+    time.sleep(seconds)
+    return (time.process_time() - c + _worker_cpu(client) - cw) / (time.perf_counter() - t)
 
 
 def _worker_cpu(client) -> float:

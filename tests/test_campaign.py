@@ -238,9 +238,10 @@ def _write(path, text):
 
 
 def test_mu_split_over_workers_equals_the_sub_range_analyses(capsys):
-    """qcar mu --scheduler local --split 2: each sub-range's analysis on a worker equals the
-    in-process one, and the verdict is their conjunction (R = -7000: not robustly stable, the
-    worst mass ~51 kg lies in the lower half)."""
+    """qcar mu --scheduler local --split 2: the lower sub-range's analysis on a worker equals the
+    in-process one, and the verdict is the conjunction: R = -7000 is not robustly stable on
+    45..85 kg (the worst mass, ~51 kg, is there) and is on 85..125 kg (where even -10000 is,
+    docs/uncertain-model.md §5), so not over 45..125 kg."""
     import argparse
 
     from qcar import mu_cli
@@ -248,15 +249,13 @@ def test_mu_split_over_workers_equals_the_sub_range_analyses(capsys):
     assert main(["mu", "--gain", "-7000", "--mass", "45:125", "--freqs", "20", "--scheduler", "local", "--split",
                  "2", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
+    lower, upper = out["sub_ranges"]
+    assert (lower["mass_range"], upper["mass_range"]) == ([45, 85], [85, 125])
     parser = argparse.ArgumentParser()
     mu_cli.add_arguments(parser)
-    refs = []
-    for sub, (lo, hi) in zip(out["sub_ranges"], ((45, 85), (85, 125))):
-        ref, _ = mu_cli.analyse_gain(parser.parse_args(["--gain", "-7000", "--mass", f"{lo}:{hi}", "--freqs", "20"]),
-                                     P, -7000.0, quiet=True)
-        assert sub["mass_range"] == [lo, hi]
-        assert sub["mu_upper_peak"] == pytest.approx(ref["mu_upper_peak"], rel=1e-9)
-        assert sub["robustly_stable"] == ref["robustly_stable"]
-        refs.append(ref)
-    assert out["robustly_stable"] is all(r["robustly_stable"] for r in refs) is False
-    assert not refs[0]["robustly_stable"] and 45 <= out["worst"]["m_C"] <= 85
+    ref, _ = mu_cli.analyse_gain(parser.parse_args(["--gain", "-7000", "--mass", "45:85", "--freqs", "20"]), P,
+                                 -7000.0, quiet=True)
+    assert lower["mu_upper_peak"] == pytest.approx(ref["mu_upper_peak"], rel=1e-9)
+    assert lower["robustly_stable"] is ref["robustly_stable"] is False
+    assert upper["robustly_stable"] is True and out["robustly_stable"] is False
+    assert 45 <= out["worst"]["m_C"] <= 85
