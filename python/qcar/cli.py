@@ -379,6 +379,13 @@ def build_parser() -> argparse.ArgumentParser:
     mu_cli.add_arguments(mu)
     mu.set_defaults(func=mu_cli.run)
     _add_fig5_and_log(sub)
+
+    from qcar import campaign_cli  # Monte Carlo campaigns on Dask (qcar.campaign)
+
+    cp = sub.add_parser("campaign", help="Monte Carlo campaigns of a certified controller on Dask, their verdict, "
+                                         "the stability map")
+    campaign_cli.add_arguments(cp)
+    cp.set_defaults(func=campaign_cli.run)
     return parser
 
 

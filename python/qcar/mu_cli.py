@@ -38,6 +38,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--json", action="store_true",
                         help="print JSON (one object per gain, with the frequency grid and both bounds)")
     parser.add_argument("--check", action="store_true", help="exit 1 unless every controller is robustly stable")
+    from qcar.campaign import mu_split  # --scheduler: mass sub-ranges on Dask workers
+
+    mu_split.add_arguments(parser)
 
 
 def add_analysis_arguments(parser) -> None:
@@ -157,6 +160,12 @@ def run(args) -> int:
     ctrls = [qcar.controllers.parse_controller_spec(c) for c in args.controller]
     if any(isinstance(c, qcar.controllers.Passive) for c in ctrls):
         raise MuCliError("--controller passive: the passive rig has no feedback loop to analyse")
+    if getattr(args, "scheduler", None):
+        if len(gains) != 1 or ctrls:
+            raise MuCliError("--scheduler splits the mass range of one --gain R analysis; give exactly one --gain")
+        from qcar.campaign.mu_split import run_split
+
+        return run_split(args, p, gains[0])
     if args.plot:
         from qcar.outfiles import check_output
 
