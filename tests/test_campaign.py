@@ -128,12 +128,22 @@ def _wait_for(cond, proc, timeout=120.0):
 
 
 def _certificate(path, controller, m_range, param_unc, mu=0.9):
-    """A certificate file as qcar certify writes it, for the given claim (the verdict test checks
+    """A signed certificate with the given claims, in qcar certify's format (the verdict test checks
     the set membership and counting, not the μ analysis)."""
-    summary = {"mass_range": list(m_range), "param_unc": param_unc, "input_unc": 0.05, "lfr": "reduced",
-               "mu_upper_peak": mu, "mu_lower_peak": mu, "margin": 1 / mu, "critical_frequency": 36.0,
-               "robustly_stable": mu < 1}
-    certificate.save(certificate.make_certificate(P, "built-in test rig", controller, summary), path)
+    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+
+    R = float(controller.split(":")[1])
+    claims = {"tool": "test", "created": "2026-12-15T00:00:00+00:00",
+              "rig": {"source": "built-in test rig", "params_sha256": certificate.rig_digest(P)},
+              "controller": {"kind": "velocity", "gain": R, "spec": controller},
+              "loop": {"Ts": 1e-3, **certificate.LOOP_DELAY},
+              "uncertainty": {"mass_range": [float(m) for m in m_range], "param_unc": param_unc, "input_unc": 0.05,
+                              "lfr": "reduced", "order": 2},
+              "analysis": {"freqs": 20, "omega_range": list(certificate.OMEGA_RANGE)},
+              "safety": certificate.RunConditions(P, None, m_range[0]).safety(),
+              "result": {"mu_upper_peak": mu, "mu_lower_peak": mu, "critical_frequency": 36.0,
+                         "robustly_stable": mu < 1}}
+    certificate.save(certificate.sign(claims, Ed25519PrivateKey.generate()), path)
 
 
 def test_report_counts_the_certified_set(cluster_run, tmp_path, capsys):

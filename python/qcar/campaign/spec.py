@@ -236,14 +236,15 @@ def certificate_facts(path) -> dict:
         cert = certificate.load(path)
     except ValueError as e:
         raise CampaignError(str(e)) from None
-    unc = cert.get("uncertainty", {})
+    claims = cert["claims"]          # certificate.load has checked the schema of every entry
+    unc, res = claims["uncertainty"], claims["result"]
     try:
-        facts = {"path": str(path), "controller": str(cert["controller"]),
-                 "mass_range": [float(m) for m in cert["mass_range"]],
+        facts = {"path": str(path), "controller": str(claims["controller"]["spec"]),
+                 "mass_range": [float(m) for m in unc["mass_range"]],
                  "param_unc": float(unc["param_unc"]), "input_unc": float(unc["input_unc"]),
-                 "lfr": str(unc.get("lfr", "reduced")), "mu_upper_peak": cert["mu_upper_peak"],
-                 "robustly_stable": bool(cert["robustly_stable"]),
-                 "params_sha256": cert.get("rig", {}).get("params_sha256")}
+                 "lfr": str(unc["lfr"]), "mu_upper_peak": res["mu_upper_peak"],
+                 "robustly_stable": bool(res["robustly_stable"]),
+                 "params_sha256": claims["rig"]["params_sha256"]}
     except (KeyError, TypeError, ValueError) as e:
         raise CampaignError(f"{path}: certificate lacks or garbles {e} (controller, mass_range, "
                             "uncertainty.param_unc/input_unc)") from None
