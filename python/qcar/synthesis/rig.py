@@ -1,0 +1,179 @@
+"""The rig's weighted generalised plant for synthesis (the paper's Fig. 7a).
+
+Inputs [w (Delta channels); d; u], outputs [z (Delta channels); e; y]:
+    d = [road (normalised; through the road filter to z_R and z_R_dot = s z_R),
+         noise on each measurement (normalised), the phi trim offset (normalised)]
+    e = [W_acc z_C_ddot, W_travel deflection, W_tyre tyre_load, W_force u]
+    y = the chosen measurements (subset of z_C_ddot, phi, z_C_dot) after their sensor lag and
+        the digital loop's delay (1.5 Ts Pade, as in the robust-stability set-up), plus noise.
+The uncertain part is the trim-point LFR of qcar.uncertainty (plant_lfr, reduced by default)
+with the strut (delta_c, delta_d) channels and the actuator's input uncertainty (actuator_lfr)
+-- the same objects rs_setup analyses.  The controller knows only its design point (the
+mid-range mass by default): phi is measured relative to that trim, and the phi offset at the
+other masses, phi0(m) - phi0(m_design), enters as a low-frequency disturbance (the
+``phi_offset`` weight), so the synthesis must keep the controller's DC gain from phi small
+(a wash-out) instead of pushing a static force.
+
+Travel and tyre load (errors only, never measured) are rows of the exact linearisation at the
+design mass, without trim-point uncertainty: reduced_lfr mis-fits rows that are identically
+zero in some columns (the deflection and tyre-load rows; its relative-error test divides by a
+zero entry), and the paper LFR with those rows has 66 delta_TP channels.  The acceleration
+(the comfort error) and all measurements come from the uncertain LFR.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from qcar import uncertainty as U
+from qcar.linear import linearize, loop_delay_model, sensor_model, trim
+from qcar.params import Params, ParamsError
+from qcar.robust import UncertainSystem, append, as_uncertain, lftdata, vstack
+
+from .weights import Weights
+
+__all__ = ["RigPlant", "rig_plant", "MEASUREMENTS", "SENSOR_OF"]
+
+MEASUREMENTS = ("z_C_ddot", "phi", "z_C_dot")
+SENSOR_OF = {"z_C_ddot": "acceleration", "phi": "arm_angle", "z_C_dot": "velocity"}
+LFR_OUTPUTS = ("z_C_ddot", "phi", "z_C_dot")
+EXTRA_OUTPUTS = ("deflection", "tyre_load")
+PLANT_INPUTS = ("z_R", "z_R_dot", "F_act")
+
+
+@dataclass
+class RigPlant:
+    """The generalised plant: ``P`` (python-control StateSpace, inputs [w; d; u], outputs
+    [z; e; y]), ``blocks`` (r, c) per Delta block (the performance block last), the uncertain
+    system ``open_loop`` (inputs [d; u], outputs [e; y]) it came from, names and sizes."""
+
+    P: object
+    blocks: list
+    blk: np.ndarray            # the true (mixed) structure of the Delta channels (lftdata)
+    names: list
+    open_loop: object
+    measurements: list
+    disturbances: list
+    errors: list
+    m_design: float
+    y_trim: list               # trim outputs at the design mass, one per measurement
+
+    @property
+    def ny(self):
+        return len(self.measurements)
+
+
+def _extended_plant(p, spec, kind, order, m_design):
+    """The plant LFR with outputs LFR_OUTPUTS + EXTRA_OUTPUTS (the extra rows: exact at m_design)."""
+    pl = U.plant_lfr(p, spec, kind, order=order, outputs=LFR_OUTPUTS, inputs=PLANT_INPUTS)
+    S = pl.sys
+    G = linearize(p, m_design, outputs=EXTRA_OUTPUTS)
+    nw = S.nw
+    C = np.vstack([S.C, np.asarray(G.C, float)])
+    D = np.vstack([S.D, np.hstack([np.zeros((len(EXTRA_OUTPUTS), nw)), np.asarray(G.D, float)])])
+    return UncertainSystem(S.A, S.B, C, D, S.occ), pl
+
+
+def _road_filter(w, corner_hz):
+    """d -> [z_R; z_R_dot] = W(s) [1; s] / (s + a): road velocity ~ W d above the corner."""
+    import control as ct
+
+    a = 2 * math.pi * corner_hz
+    Wr = w.tf()
+    return ct.ss(ct.tf([[Wr.num[0][0]], [np.polymul(Wr.num[0][0], [1, 0])]],
+                       [[np.polymul(Wr.den[0][0], [1, a])], [np.polymul(Wr.den[0][0], [1, a])]]))
+
+
+def _diag(tfs):
+    import control as ct
+
+    return ct.append(*[ct.ss(t) for t in tfs]) if len(tfs) > 1 else ct.ss(tfs[0])
+
+
+def rig_plant(p: Params, spec: U.UncertaintySpec, weights: Weights, measurements=MEASUREMENTS,
+              kind: str = "reduced", order: int = 2, Ts: float = 1e-3, pade_order: int = 1,
+              m_design: float | None = None) -> RigPlant:
+    """The weighted generalised plant of the rig (see the module docstring)."""
+    import control as ct
+
+    spec.check(p)
+    meas = list(measurements)
+    bad = [m for m in meas if m not in MEASUREMENTS] or ([] if meas else ["(none)"])
+    if bad or len(set(meas)) != len(meas):
+        raise ParamsError(f"measurements {meas}: choose distinct names from {list(MEASUREMENTS)}")
+    meas = [m for m in MEASUREMENTS if m in meas]
+    m_design = float(np.mean(spec.m_range)) if m_design is None else float(m_design)
+    S, pl = _extended_plant(p, spec, kind, order, m_design)
+    act = U.actuator_lfr(p, spec, pade_order)
+    # [d_road; u] -> plant inputs [z_R; z_R_dot; F_act]
+    pre = append(as_uncertain(_road_filter(weights.road, weights.road_corner)), act)
+    O = S * pre                                           # [d_road, u] -> 5 plant outputs
+    nm = len(meas)
+    # stack: [o (5); n (nm); d_off; u] from [d_road, n (nm), d_off, u]
+    sel_du = np.zeros((2, 2 + nm + 1))
+    sel_du[0, 0], sel_du[1, -1] = 1.0, 1.0
+    rest = np.zeros((nm + 2, 2 + nm + 1))
+    rest[:, 1:] = np.eye(nm + 2)
+    stacked = vstack([O * as_uncertain(sel_du), as_uncertain(rest)])
+    post = _post(p, weights, meas, Ts, pade_order)
+    gen = as_uncertain(post) * stacked
+    M, blk, names = lftdata(gen)
+    blocks = []
+    for r, c in np.asarray(blk):
+        if c == 0:  # (repeated) scalar: each channel its own scalar block in the D step
+            blocks += [(1, 1)] * abs(int(r))
+        else:
+            blocks.append((int(r), int(c)))
+    nd, ne = 2 + nm, 4
+    blocks.append((nd, ne))
+    tr = trim(p, m_design)
+    y_trim = [{"z_C_ddot": 0.0, "phi": tr.phi0, "z_C_dot": 0.0}[m] for m in meas]
+    dist = ["road"] + [f"noise_{m}" for m in meas] + ["phi_offset"]
+    if "phi" not in meas:  # the offset only enters the phi measurement
+        keep = [i for i in range(M.ninputs) if i != M.ninputs - 2]
+        M = ct.ss(M.A, M.B[:, keep], M.C, M.D[:, keep])
+        dist = dist[:-1]
+        blocks[-1] = (nd - 1, ne)
+        gen = None
+    return RigPlant(M, blocks, blk, names, gen, meas, dist, ["acceleration", "travel", "tyre_load", "force"],
+                    m_design, y_trim)
+
+
+def _post(p, weights, meas, Ts, pade_order):
+    """[o (5); n (nm); d_off; u] -> [e (4); y (nm)] (known LTI part)."""
+    import control as ct
+
+    nm = len(meas)
+    W = weights.errors
+    E = _diag([W["acceleration"].tf(), W["travel"].tf(), W["tyre_load"].tf(), W["force"].tf()])
+    # e inputs: [z_C_ddot (o0), deflection (o3), tyre_load (o4), u]
+    nin = 5 + nm + 2
+    Se = np.zeros((4, nin))
+    Se[0, 0], Se[1, 3], Se[2, 4], Se[3, nin - 1] = 1, 1, 1, 1
+    rows = []
+    delay = loop_delay_model(Ts, pade_order)
+    for j, m in enumerate(meas):
+        sens = sensor_model(p, SENSOR_OF[m], pade_order)
+        noise = weights.noise[m].tf()
+        sel_o = np.zeros((1, nin)); sel_o[0, LFR_OUTPUTS.index(m)] = 1
+        sel_n = np.zeros((1, nin)); sel_n[0, 5 + j] = 1
+        y = ct.ss(sens) * ct.ss([], [], [], sel_o) + ct.ss(noise) * ct.ss([], [], [], sel_n)
+        if m == "phi":
+            sel_d = np.zeros((1, nin)); sel_d[0, 5 + nm] = 1
+            y = y + ct.ss(weights.phi_offset.tf()) * ct.ss([], [], [], sel_d)
+        rows.append(ct.ss(delay) * y)
+    parts = [E * ct.ss([], [], [], Se)] + rows
+    return _vstack_ss(parts)
+
+
+def _vstack_ss(parts):
+    import control as ct
+    from scipy.linalg import block_diag
+
+    A = block_diag(*[np.asarray(x.A, float) for x in parts])
+    B = np.vstack([np.asarray(x.B, float) for x in parts])
+    C = block_diag(*[np.asarray(x.C, float) for x in parts])
+    D = np.vstack([np.asarray(x.D, float) for x in parts])
+    return ct.ss(A, B, C, D)
