@@ -107,7 +107,7 @@ def test_makeweight_dc_crossover_hf(order):
 def test_default_weights_load():
     w = load_weights()
     assert set(w.errors) == {"acceleration", "travel", "tyre_load", "force"}
-    assert len(w.digest) == 64 and w.source == str(DEFAULT_WEIGHTS_FILE)
+    assert len(w.digest) == 64 and w.source == "rig/weights.toml"
 
 
 @pytest.mark.parametrize("old, new, msg", [

@@ -321,6 +321,11 @@ def build_parser() -> argparse.ArgumentParser:
     mu = sub.add_parser("mu", help="mu robust-stability analysis of F_act = R z_C_dot over a payload range")
     mu_cli.add_arguments(mu)
     mu.set_defaults(func=mu_cli.run)
+    from qcar import synth_cli  # robust controller synthesis (qcar.synthesis)
+
+    sy = sub.add_parser("synth", help="robust controller synthesis (H-infinity / D-K) over a payload range")
+    synth_cli.add_arguments(sy)
+    sy.set_defaults(func=synth_cli.run)
     return parser
 
 

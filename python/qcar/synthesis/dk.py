@@ -100,7 +100,9 @@ def fit_magnitude(omega, mag, max_order: int = 4, weight=None, tol: float = 0.05
             ub[1 + 4 * j + 1] = ub[1 + 4 * j + 3] = math.log(20)
         for j in range(1, len(x0)):
             if not np.isfinite(lb[j]):
-                lb[j], ub[j] = lo - 3, hi + 3
+                # corners inside the grid: beyond it the fit would extrapolate freely, and
+                # the next K step's H-infinity norm sees all frequencies, not only the grid
+                lb[j], ub[j] = lo, hi
         x0 = np.clip(x0, lb + 1e-9, ub - 1e-9)
         r = optimize.least_squares(lambda x: np.sqrt(w) * (_logmag(x, n, s) - y), x0, bounds=(lb, ub),
                                    x_scale=1.0, max_nfev=400 * (n + 1))
@@ -178,9 +180,14 @@ def mussv_blk(blocks):
 
 
 def dk_iteration(P, blocks, ny: int, nu: int, omega, *, iterations: int = 4, max_order: int = 4,
-                 tol: float = 0.005, progress=None, mu_fun=None, fit_tol: float = 0.05) -> DKResult:
+                 tol: float = 0.005, progress=None, mu_fun=None, fit_tol: float = 0.05,
+                 start: str = "identity") -> DKResult:
     """D-K iteration on the generalised plant P (inputs [w; d; u], outputs [z; e; y]).
 
+    start: "identity" (the textbook first K step with D = I) or "nominal" (the first K step on
+    the performance channels alone, d -> e, i.e. the Delta channels scaled by D -> 0: on a
+    plant whose Delta channels are badly scaled in physical units, such as the rig's, D = I
+    gives a needlessly poor first iterate).
     ``mu_fun(Mstack) -> (upper, D_l stack)`` replaces the default (qcar.robust.mussv on the
     complex structure, upper bound only)."""
     import control as ct
@@ -196,8 +203,7 @@ def dk_iteration(P, blocks, ny: int, nu: int, omega, *, iterations: int = 4, max
     rows = np.cumsum([0] + [c for _, c in blocks])[:-1]
     for k in range(iterations):
         t0 = time.perf_counter()
-        Pd = scale_plant(P, blocks, dfits, ny, nu) if k else P
-        h = hinf_synthesis(Pd, ny, nu)
+        h = hinf_synthesis(_k_plant(P, blocks, dfits, ny, nu, k, start), ny, nu)
         CL = lower_lft(P, h.K, P.noutputs - ny, P.ninputs - nu)
         Ms = closed_loop_response(CL, omega)
         up, Dl = mu_fun(Ms)
@@ -221,6 +227,21 @@ def dk_iteration(P, blocks, ny: int, nu: int, omega, *, iterations: int = 4, max
             break
         dfits = new
     return DKResult(best, its, omega, list(blocks))
+
+
+def _k_plant(P, blocks, dfits, ny, nu, k, start):
+    """The plant of the k-th K step."""
+    import control as ct
+
+    if k:
+        return scale_plant(P, blocks, dfits, ny, nu)
+    if start == "identity":
+        return P
+    if start != "nominal":
+        raise ValueError(f"start {start!r}: allowed are identity, nominal")
+    nw = sum(r for r, _ in blocks[:-1])
+    nz = sum(c for _, c in blocks[:-1])
+    return ct.ss(P.A, P.B[:, nw:], P.C[nz:], P.D[nz:, nw:])
 
 
 def _mussv_upper(Ms, blk):

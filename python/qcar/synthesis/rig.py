@@ -94,8 +94,10 @@ def _diag(tfs):
 
 def rig_plant(p: Params, spec: U.UncertaintySpec, weights: Weights, measurements=MEASUREMENTS,
               kind: str = "reduced", order: int = 2, Ts: float = 1e-3, pade_order: int = 1,
-              m_design: float | None = None) -> RigPlant:
-    """The weighted generalised plant of the rig (see the module docstring)."""
+              m_design: float | None = None, loop_delay: bool = True) -> RigPlant:
+    """The weighted generalised plant of the rig (see the module docstring).  loop_delay=False
+    leaves out the digital loop's 1.5 Ts Pade (for the sampled-data analysis, which models the
+    compute delay and the hold exactly)."""
     import control as ct
 
     spec.check(p)
@@ -117,7 +119,7 @@ def rig_plant(p: Params, spec: U.UncertaintySpec, weights: Weights, measurements
     rest = np.zeros((nm + 2, 2 + nm + 1))
     rest[:, 1:] = np.eye(nm + 2)
     stacked = vstack([O * as_uncertain(sel_du), as_uncertain(rest)])
-    post = _post(p, weights, meas, Ts, pade_order)
+    post = _post(p, weights, meas, Ts, pade_order, loop_delay)
     gen = as_uncertain(post) * stacked
     M, blk, names = lftdata(gen)
     blocks = []
@@ -141,7 +143,7 @@ def rig_plant(p: Params, spec: U.UncertaintySpec, weights: Weights, measurements
                     m_design, y_trim)
 
 
-def _post(p, weights, meas, Ts, pade_order):
+def _post(p, weights, meas, Ts, pade_order, loop_delay=True):
     """[o (5); n (nm); d_off; u] -> [e (4); y (nm)] (known LTI part)."""
     import control as ct
 
@@ -163,7 +165,7 @@ def _post(p, weights, meas, Ts, pade_order):
         if m == "phi":
             sel_d = np.zeros((1, nin)); sel_d[0, 5 + nm] = 1
             y = y + ct.ss(weights.phi_offset.tf()) * ct.ss([], [], [], sel_d)
-        rows.append(ct.ss(delay) * y)
+        rows.append(ct.ss(delay) * y if loop_delay else y)
     parts = [E * ct.ss([], [], [], Se)] + rows
     return _vstack_ss(parts)
 

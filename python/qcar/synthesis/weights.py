@@ -130,5 +130,7 @@ def load_weights(path=None) -> Weights:
                 raise ParamsError(f"{where}: lacks [{group}.{n}]")
             out[n] = _weight(sec[n], f"{where}: {group}.{n}")
     digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    if path == DEFAULT_WEIGHTS_FILE:
+        where = "rig/weights.toml"  # provenance independent of where the checkout lives
     return Weights(_weight(road, f"{where}: road"), corner, _weight(data["phi_offset"], f"{where}: phi_offset"),
                    noise, errors, digest, where)

@@ -1,0 +1,125 @@
+"""``qcar synth``: robust controller synthesis over a payload range (qcar.synthesis).
+
+    qcar synth --mass 45:125 [--weights FILE] [--param-unc 0.4] [--input-unc 0.2]
+               [--method hinf|dk] [--order N] [--iterations N] [--lfr paper|reduced]
+               [--measure z_C_ddot,phi,z_C_dot] [--freqs N] [--plot PNG] --out CTRL.toml [--json]
+
+Prints the iteration table (iteration, gamma of the K step, mu upper peak, D order,
+controller order) as the iterations finish, then the exported discrete controller's RS and
+RP mu on the sampled-data loop.  Every input is checked before any work; bad input: one line,
+exit 2, nothing written.
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+__all__ = ["add_arguments", "run"]
+
+
+class SynthCliError(ValueError):
+    """Bad input for qcar synth (printed without a traceback, exit code 2)."""
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--mass", default=None, metavar="LO:HI",
+                        help="payload range [kg] (default: the rig's payload.m_min:m_max)")
+    parser.add_argument("--weights", default=None, metavar="TOML", help="performance weights (default rig/weights.toml)")
+    parser.add_argument("--param-unc", type=float, default=0.4, metavar="ETA",
+                        help="relative spring and damper uncertainty eta_c = eta_d (default 0.4, the paper's)")
+    parser.add_argument("--input-unc", type=float, default=0.2, metavar="LEVEL",
+                        help="actuator input uncertainty level, weight (s + 400 LEVEL)/(s + 400) (default 0.2)")
+    parser.add_argument("--method", choices=("hinf", "dk"), default="dk",
+                        help="hinf: one H-infinity step on the nominal plant; dk: D-K iteration (default)")
+    parser.add_argument("--order", type=int, default=None, metavar="N",
+                        help="controller order after balanced truncation (default: the smallest within 2 %% of "
+                             "the full controller's mu)")
+    parser.add_argument("--iterations", type=int, default=5, metavar="N", help="most D-K iterations (default 5)")
+    parser.add_argument("--lfr", choices=("paper", "reduced"), default="reduced",
+                        help="trim-point LFR (default reduced; paper has 60+ delta_TP channels: slow)")
+    parser.add_argument("--measure", default="z_C_ddot,phi,z_C_dot", metavar="NAMES",
+                        help="measurements, a comma-separated subset of z_C_ddot,phi,z_C_dot (default all three)")
+    parser.add_argument("--Ts", type=float, default=1e-3, help="the loop's sample time [s] (default 0.001)")
+    parser.add_argument("--rig", metavar="TOML", help="rig parameter file (default: the paper's rig)")
+    parser.add_argument("--freqs", type=int, default=200, metavar="N",
+                        help="frequencies of the sampled-data check, 1 rad/s .. Nyquist (default 200)")
+    parser.add_argument("--plot", metavar="PNG", help="draw the RS and RP mu bounds of the sampled-data loop")
+    parser.add_argument("--out", required=True, metavar="CTRL.toml", help="the controller file to write")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def _check(args, p):
+    from qcar.mu_cli import parse_range
+    from qcar.synthesis import load_weights
+    from qcar.synthesis.rig import MEASUREMENTS
+
+    m_range = parse_range(args.mass, p)
+    for name, v in (("--param-unc", args.param_unc), ("--input-unc", args.input_unc)):
+        if not (math.isfinite(v) and 0 <= v < 1):
+            raise SynthCliError(f"{name} {v!r}: must be in [0, 1)")
+    if args.order is not None and args.order < 1:
+        raise SynthCliError(f"--order {args.order}: must be >= 1")
+    if not 1 <= args.iterations <= 50:
+        raise SynthCliError(f"--iterations {args.iterations}: must be in 1..50")
+    if args.freqs < 20:
+        raise SynthCliError(f"--freqs {args.freqs}: need at least 20 frequencies")
+    if not (math.isfinite(args.Ts) and 0 < args.Ts <= 0.1):
+        raise SynthCliError(f"--Ts {args.Ts!r}: must be in (0, 0.1] s")
+    meas = [m.strip() for m in args.measure.split(",") if m.strip()]
+    bad = [m for m in meas if m not in MEASUREMENTS]
+    if bad or not meas or len(set(meas)) != len(meas):
+        raise SynthCliError(f"--measure {args.measure!r}: use distinct names from {','.join(MEASUREMENTS)}")
+    out = Path(args.out)
+    if out.suffix != ".toml":
+        raise SynthCliError(f"--out {args.out!r}: must end in .toml")
+    if not out.parent.is_dir():
+        raise SynthCliError(f"--out {args.out!r}: directory {str(out.parent)!r} does not exist")
+    return m_range, meas, load_weights(args.weights)
+
+
+def run(args) -> int:
+    import qcar
+    from qcar import uncertainty as U
+    from qcar.synthesis.design import export, synthesise
+
+    p = qcar.Params.from_toml(args.rig) if args.rig else qcar.Params.testrig()
+    m_range, meas, weights = _check(args, p)
+    spec = U.UncertaintySpec(m_range=m_range, eta_c=args.param_unc, eta_d=args.param_unc, input_unc=args.input_unc)
+    spec.check(p)
+    say = (lambda *a: print(*a, file=sys.stderr, flush=True)) if args.json else (lambda *a: print(*a, flush=True))
+    say(f"qcar synth: {args.method}, {args.lfr} LFR, m_C in [{m_range[0]:g}, {m_range[1]:g}] kg, "
+        f"strut {100 * args.param_unc:g} %, input {100 * args.input_unc:g} %, measurements {','.join(meas)}")
+    say(f"{'iter':>4} {'gamma':>9} {'mu upper':>9} {'D order':>8} {'K order':>8} {'time [s]':>9}")
+    t0 = time.perf_counter()
+
+    def row(k, it):
+        say(f"{k:4d} {it.gamma:9.4f} {it.mu_upper:9.4f} {it.d_order:8d} {it.k_order:8d} {it.seconds:9.1f}")
+
+    def check_progress(i, n):  # the first pass over the grid (not the peak refinements)
+        if n >= 20 and (i == n or i % max(1, n // 4) == 0):
+            say(f"  sampled-data check: {i}/{n} frequencies")
+
+    r = synthesise(p, spec, weights, method=args.method, iterations=args.iterations, order=args.order, kind=args.lfr,
+                   measurements=meas, Ts=args.Ts, progress=row, check=True, check_progress=check_progress,
+                   check_freqs=args.freqs)
+    export(r, args.out, spec, weights, args.lfr)
+    c = r.check
+    say(f"best iterate: mu {r.best.mu_upper:.4f} (synthesis structure), controller order {r.full_order} -> "
+        f"{r.order} (mu {r.mu_reduced:.4f}), Tustin at Ts = {args.Ts:g} s (pre-warp {r.peak_frequency:.1f} rad/s)")
+    say(f"sampled-data loop (mixed mu, true structure): RS mu {c.rs_upper:.4f} ({'<' if c.rs_upper < 1 else '>='} 1), "
+        f"RP mu {c.rp_upper:.4f} ({'<' if c.rp_upper < 1 else '>='} 1)")
+    if args.plot:
+        from qcar.synthesis.plots import plot_check
+
+        plot_check(c, args.plot, f"{args.method}: sampled-data loop, m_C {m_range[0]:g}-{m_range[1]:g} kg, strut "
+                   f"{100 * args.param_unc:g} %, input {100 * args.input_unc:g} %, order {r.order}")
+    say(f"wrote {args.out} ({time.perf_counter() - t0:.0f} s)")
+    if args.json:
+        fin = lambda v: float(v) if math.isfinite(v) else None
+        print(json.dumps({"method": args.method, "mu_rp_peak": fin(c.rp_upper), "mu_rs_peak": fin(c.rs_upper),
+                          "iterations": [{"gamma": it.gamma, "mu_upper": it.mu_upper} for it in r.iterations],
+                          "order": r.order, "Ts": args.Ts, "out": str(args.out)}, indent=2))
+    return 0

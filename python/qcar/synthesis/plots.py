@@ -1,0 +1,28 @@
+"""Figures of a synthesis: RS and RP mu of the sampled-data loop over frequency."""
+from __future__ import annotations
+
+import numpy as np
+
+
+def plot_check(check, path, title: str = "") -> None:
+    """Upper and lower mu bounds (RS and RP) of a DiscreteMu over frequency [Hz]."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for (w, up, lo), name, col in ((check.rs_curve, "RS", "C0"), (check.rp_curve, "RP", "C3")):
+        f = np.asarray(w) / (2 * np.pi)
+        ax.semilogx(f, up, color=col, label=f"{name} upper (peak {np.nanmax(up):.3f})")
+        ok = np.isfinite(lo)
+        ax.semilogx(f[ok], np.asarray(lo)[ok], "o", ms=3, color=col, label=f"{name} lower")
+    ax.axhline(1.0, color="k", lw=0.8, ls="--")
+    ax.set_xlabel("frequency [Hz]")
+    ax.set_ylabel("mu")
+    ax.set_title(title, fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -1,0 +1,119 @@
+"""The rig side of qcar.synthesis: the generalised plant against the exact linearisation, the
+committed synthesised controller (rig/controllers/mu_synth.toml) on the exact sampled-data
+loop, and qcar synth's input checks."""
+import hashlib
+import json
+import math
+import tomllib
+from pathlib import Path
+
+import control as ct
+import numpy as np
+import pytest
+
+import qcar
+from qcar import uncertainty as U
+from qcar.cli import main
+from qcar.linear import actuator_model, jacobian, linearize, loop_delay_model, sensor_model
+from qcar.synthesis import load_weights
+from qcar.synthesis.rig import SENSOR_OF, rig_plant
+
+ROOT = Path(__file__).resolve().parents[1]
+CTRL = ROOT / "rig" / "controllers" / "mu_synth.toml"
+SPEC = U.UncertaintySpec(m_range=(45.0, 125.0), eta_c=0.4, eta_d=0.4, input_unc=0.2)
+MEAS = ("z_C_ddot", "phi", "z_C_dot")
+
+
+@pytest.fixture(scope="module")
+def rig():
+    return rig_plant(qcar.Params.testrig(), SPEC, load_weights())
+
+
+def test_generalised_plant_matches_the_exact_linearisation(rig):
+    """u -> e_acc and u -> y at 45 / 85 / 125 kg (delta_TP from eq. 18, strut and actuator
+    uncertainty at 0) against W_acc * G_lin(m) * G_act and delay * sensor * G_lin(m) * G_act
+    built directly from qcar.linearize (no LFR): equal to the LFR's fit error."""
+    p = qcar.Params.testrig()
+    W = load_weights()
+    ol = rig.open_loop
+    nd = len(rig.disturbances)
+    w = np.geomspace(0.5, 300, 25)
+    for m in (45.0, 85.0, 125.0):
+        vals = {"delta_TP": float(U.delta_tp(SPEC, m)), "delta_c": 0.0, "delta_d": 0.0, "Delta_act": np.zeros((1, 1))}
+        G = ol.evaluate(vals)
+        lin = linearize(p, m, outputs=MEAS)[:, 2] * actuator_model(p)
+        for k, sig in enumerate(MEAS):
+            ref = loop_delay_model() * sensor_model(p, SENSOR_OF[sig]) * lin[k, 0]
+            got, want = G[4 + k, nd](1j * w), ref(1j * w)
+            assert np.max(np.abs(got - want) / np.abs(want)) < 0.02, (m, sig)
+        acc = W.errors["acceleration"].tf() * lin[0, 0]
+        got, want = G[0, nd](1j * w), acc(1j * w)
+        assert np.max(np.abs(got - want) / np.abs(want)) < 0.02, m
+        # the force error is the weighted command itself
+        assert np.allclose(G[3, nd](1j * w), W.errors["force"].tf()(1j * w))
+
+
+def test_generalised_plant_structure(rig):
+    nw = sum(r for r, _ in rig.blocks[:-1])
+    assert rig.P.ninputs == nw + len(rig.disturbances) + 1
+    assert rig.P.noutputs == nw + 4 + 3
+    assert rig.blocks[-1] == (len(rig.disturbances), 4)
+    assert rig.y_trim[1] == pytest.approx(qcar.trim(qcar.Params.testrig(), 85.0).phi0)
+
+
+def _ctrl():
+    return tomllib.loads(CTRL.read_text())
+
+
+def test_committed_controller_carries_its_design_point_and_provenance():
+    data = _ctrl()
+    c, prov = data["controller"], data["provenance"]
+    assert c["type"] == "statespace" and c["Ts"] == 0.001 and c["inputs"] == list(MEAS)
+    assert len(c["y_trim"]) == 3 and c["y_trim"][1] == pytest.approx(qcar.trim(qcar.Params.testrig(), 85.0).phi0)
+    # the file was synthesised with the weights now in the repository
+    assert prov["weights_sha256"] == hashlib.sha256((ROOT / "rig" / "weights.toml").read_bytes()).hexdigest()
+    assert prov["mass_range"] == [45.0, 125.0] and prov["param_unc"] == 0.4 and prov["input_unc"] == 0.2
+    n = np.asarray(c["A"]).shape[0]
+    assert n == prov["order"] and np.asarray(c["B"]).shape == (n, 3)
+
+
+def test_committed_controller_is_stable_on_the_exact_sampled_data_loop_at_the_corners():
+    """Independent of mu: the exact ZOH equivalent of the continuous loop (exact linearisation
+    at the mass, strut rates at +-40 %, actuator, sensors), one sample of compute delay and the
+    discrete controller file: all poles inside the unit circle at 45 / 85 / 125 kg x 9 corners."""
+    p = qcar.Params.testrig()
+    c = _ctrl()["controller"]
+    Kd = ct.ss(np.asarray(c["A"]), np.asarray(c["B"]), np.asarray(c["C"]), np.asarray(c["D"]), c["Ts"])
+    sens = ct.append(*[sensor_model(p, SENSOR_OF[s]) for s in MEAS])
+    delay = ct.ss([[0.0]], [[1.0]], [[1.0]], [[0.0]], c["Ts"])
+    worst = 0.0
+    for m in (45.0, 85.0, 125.0):
+        J = jacobian(p, m)
+        for fc in (0.6, 1.0, 1.4):
+            for fd in (0.6, 1.0, 1.4):
+                G = sens * linearize(p, m, outputs=MEAS, c_C0=fc * p.spring.c, d_C0=fd * J.d_C0)[:, 2] * actuator_model(p)
+                loop = ct.feedback(ct.c2d(G, c["Ts"], "zoh") * delay, Kd, sign=+1)
+                worst = max(worst, np.max(np.abs(np.linalg.eigvals(loop.A))))
+    assert worst < 1.0
+
+
+@pytest.mark.parametrize("argv, msg", [
+    (["--mass", "30:125"], "outside the rig's payload range"),
+    (["--param-unc", "1.5"], "--param-unc 1.5"),
+    (["--measure", "z_C_ddot,speed"], "--measure"),
+    (["--order", "0"], "--order 0"),
+    (["--iterations", "0"], "--iterations 0"),
+    (["--weights", "/nonexistent/w.toml"], "no such weights file"),
+])
+def test_synth_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, argv, msg):
+    out = tmp_path / "k.toml"
+    assert main(["synth", *argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert msg in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_synth_out_must_be_toml_in_an_existing_directory(tmp_path, capsys):
+    assert main(["synth", "--out", str(tmp_path / "nodir" / "k.toml")]) == 2
+    assert main(["synth", "--out", str(tmp_path / "k.json")]) == 2
+    assert not list(tmp_path.iterdir())
