@@ -113,9 +113,9 @@ def test_default_weights_load():
 @pytest.mark.parametrize("old, new, msg", [
     ("corner = 0.1 ", "", "road.*needs 'corner'"),
     ("[noise.phi]\ngain = 0.0004", "[noise.phi]\ngain = -0.0004", "noise.phi.gain = -0.0004: must be a finite number > 0"),
-    ("mag = 0.25", "mag = 0.7", "errors.acceleration.mag = 0.7: must lie strictly between dc = 0.5 and hf = 0.02"),
+    ("mag = 0.225", "mag = 0.7", "errors.acceleration.mag = 0.7: must lie strictly between dc = 0.45 and hf = 0.018"),
     ("[errors.travel]", "[errors.comfort]\ngain = 1\n[errors.travel]", r"unknown \[errors\] entr"),
-    ("hf = 0.05", "hf = 0.05\norder = 3", "errors.force.order = 3: allowed are 1, 2"),
+    ("hf = 0.045", "hf = 0.045\norder = 3", "errors.force.order = 3: allowed are 1, 2"),
     ("[errors.travel]", "[extra]\n[errors.travel]", r"unknown section\(s\) \['extra'\]"),
     ("freq = 8.0", "", r"errors.force: lacks \['freq'\]"),
 ])

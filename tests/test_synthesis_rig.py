@@ -117,3 +117,18 @@ def test_synth_out_must_be_toml_in_an_existing_directory(tmp_path, capsys):
     assert main(["synth", "--out", str(tmp_path / "nodir" / "k.toml")]) == 2
     assert main(["synth", "--out", str(tmp_path / "k.json")]) == 2
     assert not list(tmp_path.iterdir())
+
+
+def test_synth_hinf_run_writes_a_loadable_controller_and_the_json_keys(tmp_path, capsys):
+    """A short real run (one H-infinity step, fixed order, a coarse sampled-data check)."""
+    out = tmp_path / "k.toml"
+    assert main(["synth", "--method", "hinf", "--order", "8", "--freqs", "24", "--out", str(out), "--json"]) == 0
+    o = json.loads(capsys.readouterr().out)
+    assert set(o) == {"method", "mu_rp_peak", "mu_rs_peak", "iterations", "order", "Ts", "out"}
+    assert o["method"] == "hinf" and o["order"] == 8 and o["Ts"] == 0.001 and o["out"] == str(out)
+    assert len(o["iterations"]) == 1 and set(o["iterations"][0]) == {"gamma", "mu_upper"}
+    assert 0 < o["mu_rs_peak"] < 1  # the nominal H-infinity design is already robustly stable
+    data = tomllib.loads(out.read_text())
+    assert np.asarray(data["controller"]["A"]).shape == (8, 8)
+    assert data["provenance"]["mu_rs_upper"] == pytest.approx(o["mu_rs_peak"])
+    assert math.isfinite(o["mu_rp_peak"])
