@@ -4,6 +4,7 @@ loop, and qcar synth's input checks."""
 import hashlib
 import json
 import math
+import os
 import tomllib
 from pathlib import Path
 
@@ -119,6 +120,8 @@ def test_synth_out_must_be_toml_in_an_existing_directory(tmp_path, capsys):
     assert not list(tmp_path.iterdir())
 
 
+@pytest.mark.skipif(not os.environ.get("QCAR_SLOW_TESTS"),
+                    reason="a real qcar synth run costs 2-3 min (set QCAR_SLOW_TESTS=1)")
 def test_synth_hinf_run_writes_a_loadable_controller_and_the_json_keys(tmp_path, capsys):
     """A short real run (one H-infinity step, fixed order, a coarse sampled-data check)."""
     out = tmp_path / "k.toml"

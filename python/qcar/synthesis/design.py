@@ -49,7 +49,7 @@ def synthesise(p: Params, spec: U.UncertaintySpec, weights: Weights, *, method: 
     def mu_of(Ms):
         return float(np.max(_mussv_upper(Ms, blk)[0]))
 
-    K, n, mu_r = reduce_controller(rp.P, rp.ny, 1, best.K, OMEGA, mu_of, order=order)
+    K, n, mu_r = reduce_controller(rp.P, rp.ny, 1, best.K, OMEGA, mu_of, order=order, full=best.mu_upper)
     peak_w = float(OMEGA[int(np.argmax(best.mu))])
     Kd = discretise(K, Ts, peak_w)
     out = SynthResult(method, res.iterations, best, K, Kd, n, best.K.nstates, mu_r, peak_w, rp)

@@ -159,7 +159,7 @@ def closed_loop_response(CL, omega):
 class DKIteration:
     gamma: float            # gamma of the K step
     mu_upper: float         # peak of the mu upper bound of F_l(P, K) over the grid
-    d_order: int            # order of the D fits absorbed for the NEXT K step (sum over blocks)
+    d_order: int            # order of the D fits absorbed in this K step (sum over blocks; 0 first)
     k_order: int            # controller order
     seconds: float
     K: object = field(repr=False, default=None)
@@ -207,26 +207,31 @@ def dk_iteration(P, blocks, ny: int, nu: int, omega, *, iterations: int = 4, max
         CL = lower_lft(P, h.K, P.noutputs - ny, P.ninputs - nu)
         Ms = closed_loop_response(CL, omega)
         up, Dl = mu_fun(Ms)
-        it = DKIteration(h.gamma, float(np.max(up)), 0, h.K.nstates, 0.0, h.K, up)
+        it = DKIteration(h.gamma, float(np.max(up)), d_order, h.K.nstates, 0.0, h.K, up)
         if best is None or it.mu_upper < best.mu_upper:
             best = it
-        # D step for the next K step
-        dperf = Dl[:, rows[-1], rows[-1]].real
-        new, d_order = [], 0
-        for i in range(nunc):
-            mag = np.sqrt(np.maximum(Dl[:, rows[i], rows[i]].real / dperf, 1e-12))
-            f, n, _ = fit_magnitude(omega, mag, max_order, weight=up / up.max() + 0.1, tol=fit_tol)
-            new.append(f)
-            d_order += n
-        it.d_order = d_order
-        it.seconds = time.perf_counter() - t0
         its.append(it)
+        stop = k == iterations - 1 or (k and it.mu_upper > (1 - tol) * min(i.mu_upper for i in its[:-1]))
+        if not stop:  # D step for the next K step
+            dfits, d_order = _d_step(omega, Dl, up, rows, nunc, max_order, fit_tol)
+        it.seconds = time.perf_counter() - t0
         if progress:
             progress(k + 1, it)
-        if k and it.mu_upper > (1 - tol) * min(i.mu_upper for i in its[:-1]):
+        if stop:
             break
-        dfits = new
     return DKResult(best, its, omega, list(blocks))
+
+
+def _d_step(omega, Dl, up, rows, nunc, max_order, fit_tol):
+    """Fitted scalings d_i(s) (relative to the performance block) and their total order."""
+    dperf = Dl[:, rows[-1], rows[-1]].real
+    fits, order = [], 0
+    for i in range(nunc):
+        mag = np.sqrt(np.maximum(Dl[:, rows[i], rows[i]].real / dperf, 1e-12))
+        f, n, _ = fit_magnitude(omega, mag, max_order, weight=up / up.max() + 0.1, tol=fit_tol)
+        fits.append(f)
+        order += n
+    return fits, order
 
 
 def _k_plant(P, blocks, dfits, ny, nu, k, start):

@@ -34,13 +34,15 @@ from .hinf import lower_lft
 __all__ = ["reduce_controller", "discretise", "discrete_mu", "write_controller", "DiscreteMu"]
 
 
-def reduce_controller(P, ny, nu, K, omega, mu_of, rtol: float = 0.02, order: int | None = None):
+def reduce_controller(P, ny, nu, K, omega, mu_of, rtol: float = 0.02, order: int | None = None, full=None):
     """(K_r, order, mu) by balanced truncation: the given order, or the smallest that keeps the
-    closed loop stable with mu_of(closed-loop response) within rtol of the full K's."""
+    closed loop stable with mu_of(closed-loop response) within rtol of the full K's (``full``,
+    computed if not given)."""
     import control as ct
 
     nz, nw = P.noutputs - ny, P.ninputs - nu
-    full = mu_of(closed_loop_response(lower_lft(P, K, nz, nw), omega))
+    if full is None:
+        full = mu_of(closed_loop_response(lower_lft(P, K, nz, nw), omega))
     n = K.nstates
     n_unstable = int(np.sum(np.real(np.linalg.eigvals(K.A)) >= 0)) if n else 0
     candidates = [order] if order is not None else [k for k in range(max(1, n_unstable), n) if k % 2 == 0 or k == n - 1]
