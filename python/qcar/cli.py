@@ -386,6 +386,12 @@ def build_parser() -> argparse.ArgumentParser:
                                          "the stability map")
     campaign_cli.add_arguments(cp)
     cp.set_defaults(func=campaign_cli.run)
+
+    from qcar import synth_cli  # robust controller synthesis (qcar.synthesis)
+
+    sy = sub.add_parser("synth", help="robust controller synthesis (H-infinity / D-K) over a payload range")
+    synth_cli.add_arguments(sy)
+    sy.set_defaults(func=synth_cli.run)
     return parser
 
 
