@@ -352,7 +352,7 @@ def test_user_draws_fig5_with_units_and_a_mass_axis(capsys, tmp_path):
 
 def test_user_overlays_two_gains_in_the_mu_plot(tmp_path):
     """The overlay draws one upper and one lower line per gain, over rad/s, the lower bound as a line
-    through the frequencies where it was computed."""
+    through the points where it was computed, broken where it was not."""
     import matplotlib.pyplot as plt
 
     from qcar import report
@@ -373,5 +373,6 @@ def test_user_overlays_two_gains_in_the_mu_plot(tmp_path):
     assert labels[:4] == ["R = -3000: upper bound", "R = -3000: lower bound", "R = -7000: upper bound",
                           "R = -7000: lower bound"]
     assert ax.get_xlabel() == "frequency omega [rad/s]"
-    assert len(ax.get_lines()[1].get_xdata()) == 5
+    lower_line = np.asarray(ax.get_lines()[1].get_ydata(), float)
+    assert np.isfinite(lower_line).sum() == 5 and np.isnan(lower_line[19]) and np.isnan(lower_line[25])
     plt.close(captured["fig"])

@@ -50,8 +50,8 @@ def metrics_table(rows: list[dict]) -> str:
 def plot_mu_bounds(curves, path, title="") -> None:
     """Paper Fig. 9 style: mu upper and lower bounds over frequency [rad/s, as the command prints],
     one colour per analysis, the robust-stability limit mu = 1 dashed.  ``curves``: a list of
-    (label, omega [rad/s], upper, lower); a lower bound computed only near the peaks is drawn
-    as a dashed line through its points (NaN elsewhere)."""
+    (label, omega [rad/s], upper, lower); a lower bound computed only near the peaks (NaN
+    elsewhere) is drawn as dashed pieces through its points, broken where it was not computed."""
     import numpy as np
 
     fig, ax = plt.subplots(figsize=(7, 3.8))
@@ -60,8 +60,8 @@ def plot_mu_bounds(curves, path, title="") -> None:
         up, lo = np.asarray(upper, float), np.asarray(lower, float)
         ok = w > 0
         (line,) = ax.semilogx(w[ok], up[ok], "-", lw=1.4, label=f"{label}: upper bound")
-        has = ok & np.isfinite(lo)
-        ax.semilogx(w[has], lo[has], "--", marker=".", ms=5, color=line.get_color(), lw=1.0,
+        # NaN where the lower bound was not computed: the line breaks there instead of bridging
+        ax.semilogx(w[ok], lo[ok], "--", marker=".", ms=5, color=line.get_color(), lw=1.0,
                     label=f"{label}: lower bound")
     ax.axhline(1.0, color="k", ls=":", lw=0.9)
     ax.set_xlabel("frequency omega [rad/s]")
