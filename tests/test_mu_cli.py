@@ -54,11 +54,13 @@ def test_bad_input_is_a_clear_error(argv, needle, capsys):
 
 
 def test_unknown_option_and_missing_gain(capsys):
-    for argv in (["mu", "--gain", "-5000", "--bogus"], ["mu"], ["mu", "--gain", "-5000", "--lfr", "fancy"]):
+    for argv in (["mu", "--gain", "-5000", "--bogus"], ["mu", "--gain", "-5000", "--lfr", "fancy"]):
         with pytest.raises(SystemExit) as e:
             main(argv)
         assert e.value.code == 2
     assert "--bogus" in capsys.readouterr().err
+    assert main(["mu"]) == 2   # --gain and --controller both repeat, so "none of them" is checked after parsing
+    assert "needs --gain R or --controller SPEC" in capsys.readouterr().err
 
 
 def test_nominally_unstable_loop_is_a_completed_analysis(capsys):

@@ -34,10 +34,8 @@ def test_bad_controller_is_a_clear_error(tmp_path, capsys):
     assert "sample time Ts = 0.002 s differs from the loop's Ts = 0.001 s" in capsys.readouterr().err
     assert main(["mu", "--controller", str(tmp_path / "none.toml")]) == 2
     assert "no such controller file" in capsys.readouterr().err
-    with pytest.raises(SystemExit) as e:
-        main(["mu", "--controller", "velocity:-3000", "--gain", "-3000"])
-    assert e.value.code == 2
-    assert "not allowed with argument" in capsys.readouterr().err
+    assert main(["mu", "--controller", "passive"]) == 2
+    assert "the passive rig has no feedback loop" in capsys.readouterr().err
 
 
 def test_certify_a_state_space_controller_and_the_gate_lets_it_on(tmp_path, capsys):

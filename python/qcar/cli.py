@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from qcar.outfiles import write_table
+
 __all__ = ["main", "parse_masses"]
 
 # Exit codes (README "Exit codes"): 0 done; 1 a --check verdict failed (or the HIL run failed);
@@ -77,21 +79,6 @@ def _jsonable(v):
     return str(v)
 
 
-def _write_table(path, option, rows) -> None:
-    """Rows as CSV (RFC 4180 quoting) or, for a .parquet name, Parquet; atomically."""
-    import csv
-
-    from qcar.outfiles import atomic_write, write_parquet
-
-    if str(path).endswith(".parquet"):
-        write_parquet({k: [r[k] for r in rows] for k in rows[0]}, path, option)
-        return
-    with atomic_write(path, option) as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-
-
 def _load_rig(path):
     import qcar
 
@@ -148,7 +135,7 @@ def cmd_simulate(args) -> int:
                             dt=args.dt, solver=args.solver, seed=args.noise_seed)
         rows = [dict(case=f"{masses[0]:g} kg {ctrls[0].spec} {roads[0].name}", **res.metrics())]
         if args.out:
-            _write_table(args.out, "--out", [{k: _jsonable(v) for k, v in r.items()} for r in rows])
+            write_table(args.out, "--out", [{k: _jsonable(v) for k, v in r.items()} for r in rows])
         if args.signals:
             (res.to_parquet if args.signals.endswith(".parquet") else res.to_csv)(args.signals, "--signals")
         if args.plot:

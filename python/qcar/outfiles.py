@@ -12,7 +12,7 @@ import stat
 import tempfile
 from pathlib import Path
 
-__all__ = ["OutputError", "check_output", "check_output_dir", "atomic_path", "atomic_write", "write_parquet"]
+__all__ = ["OutputError", "check_output", "check_output_dir", "atomic_path", "atomic_write", "write_parquet", "write_table"]
 
 
 class OutputError(ValueError):
@@ -86,3 +86,17 @@ def write_parquet(columns: dict, path, option: str = "--out", metadata: dict | N
         table = table.replace_schema_metadata({str(k): str(v) for k, v in metadata.items()})
     with atomic_path(path, option) as tmp:
         pq.write_table(table, tmp)
+
+
+def write_table(path, option, rows) -> None:
+    """Rows (dicts with the same keys) as CSV (RFC 4180 quoting) or, for a .parquet name, Parquet;
+    atomically."""
+    import csv
+
+    if str(path).endswith(".parquet"):
+        write_parquet({k: [r[k] for r in rows] for k in rows[0]}, path, option)
+        return
+    with atomic_write(path, option) as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
