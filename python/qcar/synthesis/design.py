@@ -10,7 +10,7 @@ import numpy as np
 from qcar import uncertainty as U
 from qcar.params import Params
 
-from .dk import DKIteration, closed_loop_response, dk_iteration, mussv_blk, _mussv_upper
+from .dk import DKIteration, _mussv_upper, dk_iteration, mussv_blk
 from .export import discrete_mu, discretise, reduce_controller, write_controller
 from .rig import rig_plant
 from .weights import Weights

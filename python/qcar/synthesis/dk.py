@@ -17,7 +17,6 @@ improve by more than ``tol`` (relative) and keeps the best iterate.
 from __future__ import annotations
 
 import math
-import sys
 import time
 from dataclasses import dataclass, field
 
