@@ -440,7 +440,7 @@ def test_power_iteration_complex_scalars_match_brute_force(n, seed):
 def test_power_iteration_only_tightens_the_lower_bound(blk, seed, real_matrix):
     from unittest import mock
 
-    import qcar.robust.mu as mu_mod
+    import qcar.robust.mu.lower as mu_mod  # where _lower_bound looks _power_lower up
 
     M = random_problem(blk, seed, real_matrix)
     off = lambda M_, Mp, st, *a, **k: (0.0, np.zeros((st.cols, st.rows), complex))

@@ -1,0 +1,142 @@
+"""mussv: both bounds of one matrix or a stack (the public entry point)."""
+from __future__ import annotations
+
+import functools
+import sys
+
+import numpy as np
+
+from .lmi import _try_lmi
+from .lower import _lower_bound
+from .structure import BlockStructure, MuInputError, MuResult, Scalings, _unit_scalings
+from .upper import _upper_in_frame, osborne
+
+
+@functools.lru_cache(maxsize=1)
+def _blas_libraries():
+    """ctypes handles of the OpenBLAS libraries loaded by numpy/scipy (Linux only)."""
+    import ctypes
+    import re
+
+    try:
+        maps = open("/proc/self/maps").read()
+    except OSError:
+        return []
+    libs = []
+    for path in sorted(set(re.findall(r"\S*openblas\S*\.so\S*", maps))):
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for suffix in ("64_", ""):
+            for prefix in ("scipy_openblas", "openblas"):
+                get = getattr(lib, f"{prefix}_get_num_threads{suffix}", None)
+                put = getattr(lib, f"{prefix}_set_num_threads{suffix}", None)
+                if get is not None and put is not None:
+                    libs.append((get, put))
+                    break
+            else:
+                continue
+            break
+    return libs
+
+
+class _single_thread_blas:
+    """Run BLAS/LAPACK single-threaded inside the block.
+
+    The matrices here are small (n <= ~100): threaded LAPACK only adds synchronisation,
+    and on a loaded 2-core machine it made eigh ~10x slower.  No-op if OpenBLAS is not
+    found (threadpoolctl would do the same more portably; it is not a dependency)."""
+
+    def __enter__(self):
+        self.saved = []
+        for get, put in _blas_libraries():
+            self.saved.append((put, get()))
+            put(1)
+        return self
+
+    def __exit__(self, *exc):
+        for put, n in self.saved:
+            put(n)
+        return False
+
+
+# --------------------------------------------------------------------------------------
+# public entry point
+# --------------------------------------------------------------------------------------
+def mussv(M, blk, *, lower=True, restarts=2, refine=None, maxiter=300, seed=0, warm=False,
+          target=None, progress=None):
+    """Mixed mu bounds of M (a matrix or an (N, n, m) stack) for the block structure blk.
+
+    Parameters
+    ----------
+    M : array, complex, ``sum(c) x sum(r)`` or a stack along the first axis.
+    blk : N x 2 block structure in MATLAB's convention (see the module docstring).
+    lower : compute the lower bound (and the perturbation) too: True (default) runs the power
+        iteration, the SLSQP search and, on structures with real blocks, the gain-based search;
+        "fast" skips the gain-based search (it costs ~1 s per call at n = 40); False: none.
+    restarts : random restarts of the lower-bound search (besides the deterministic starts).
+    refine : None (default) uses the fast bound only; "lmi" also runs the cvxpy LMI
+        refinement (bisection; slow) and keeps it where it tightens the bound; "auto" does so
+        only if the fast bound leaves a gap above 2 % to the lower bound and n <= 12.
+    warm : also try the previous stack element's scalings as a start (frequency order).  Off
+        by default: across a real-mu peak the optimal G changes abruptly and a warm start
+        can stall far from the optimum; the cold Osborne start is reliable.
+    target : stop the upper-bound optimisation as soon as upper < target (for bisections
+        that only ask "is mu < target?"; the bound returned is then not the tightest).
+    progress : None, True (print to stderr) or a callable(i, N).
+
+    Returns a MuResult; for a stack upper/lower are arrays, delta a list, scalings stacked.
+    """
+    st = BlockStructure(blk)
+    Ms = st.check_matrix(M)
+    if lower not in (True, False, "fast"):
+        raise MuInputError(f"lower must be True, False or 'fast', got {lower!r}")
+    N = Ms.shape[0]
+    Mp = st.pad(Ms)
+    logd = osborne(Mp, st)
+    rng = np.random.default_rng(seed)
+    rng_power = np.random.default_rng([seed, 1])  # own stream: the search's starts are unchanged
+    up, lo, deltas, Dls, Drs, Gs = [], [], [], [], [], []
+    x_prev = None
+    with _single_thread_blas():
+        for n in range(N):
+            u, lb, D, sc, x_prev = _mussv_one(Ms[n], Mp[n], st, logd[n], x_prev if warm else None,
+                                              lower, restarts, refine, maxiter, rng, target, rng_power)
+            up.append(u)
+            lo.append(lb)
+            deltas.append(D)
+            Dls.append(sc[0]); Drs.append(sc[1]); Gs.append(sc[2])
+            _report(progress, n + 1, N)
+    if np.asarray(M).ndim == 2:
+        return MuResult(up[0], lo[0], deltas[0], Scalings(Dls[0], Drs[0], Gs[0]), np.asarray(blk))
+    return MuResult(np.array(up), np.array(lo), deltas,
+                    Scalings(np.array(Dls), np.array(Drs), np.array(Gs)), np.asarray(blk))
+
+
+def _report(progress, i, N):
+    if progress is None or progress is False:
+        return
+    if callable(progress):
+        progress(i, N)
+    elif N > 1 and (i == N or i % max(1, N // 20) == 0):
+        print(f"mussv: {i}/{N}", file=sys.stderr, flush=True)
+
+
+def _mussv_one(M, Mp, st, logd, x_prev, lower, restarts, refine, maxiter, rng, target=None, rng_power=None):
+    """Bounds for one matrix.  Returns (upper, lower, Delta, (D_l, D_r, G), x)."""
+    rng_power = rng if rng_power is None else rng_power
+    if not np.any(Mp):
+        return 0.0, 0.0, np.zeros((st.cols, st.rows), complex), _unit_scalings(st), None
+    upper, beta, s, x, prob, T0i, (Dl, Dr, G) = _upper_in_frame(M, Mp, st, logd, x_prev, maxiter, target)
+    lb, D = 0.0, np.zeros((st.cols, st.rows), complex)
+    if lower:
+        lb, D = _lower_bound(Mp / s, st, T0i @ prob.unpack(x)[1] @ np.linalg.eigh(prob.hermitian(x)[0])[1][:, -1],
+                             beta, restarts, rng, rng_power, gain=lower != "fast")
+        lb, D = lb * s, D / s
+    if refine == "lmi" or (refine == "auto" and st.size <= 12 and upper > 1.02 * lb and upper > 0):
+        res = _try_lmi(M, st, lb, upper)
+        if res is not None:
+            upper, (Dl, Dr, G) = res
+    upper = max(upper, lb)  # numerical safety: the bounds never cross
+    return upper, lb, D, (Dl, Dr, G), x

@@ -1,0 +1,162 @@
+"""mu over frequency: a grid refined around the peaks."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .bounds import mussv
+from .structure import MuInputError
+
+
+# --------------------------------------------------------------------------------------
+# frequency sweeps
+# --------------------------------------------------------------------------------------
+@dataclass
+class SweepResult:
+    omega: np.ndarray  # rad/s, sorted
+    upper: np.ndarray
+    lower: np.ndarray
+    peak_upper: float
+    peak_lower: float
+    peak_frequency: float  # where the upper bound peaks
+    lower_frequency: float  # where the lower bound peaks
+    delta: object  # perturbation achieving peak_lower
+    results: list = field(repr=False, default_factory=list)
+
+
+def frequency_response(sys, omega):
+    """(N, ny, nu) complex frequency response of a python-control system or FRD."""
+    import control as ct
+
+    omega = np.asarray(omega, float)
+    if isinstance(sys, ct.FrequencyResponseData):
+        idx = np.searchsorted(sys.omega, omega)
+        idx = np.clip(idx, 0, len(sys.omega) - 1)
+        if not np.allclose(sys.omega[idx], omega, rtol=1e-12, atol=0):
+            raise MuInputError("an FRD can only be evaluated on its own frequency grid")
+        return np.moveaxis(np.asarray(sys.frdata)[..., idx], -1, 0)
+    dt = sys.dt if sys.dt not in (None, 0, True) else 0
+    x = np.exp(1j * omega * dt) if dt else 1j * omega
+    resp = np.asarray(sys(x, squeeze=False))
+    return np.moveaxis(resp.reshape(sys.noutputs, sys.ninputs, len(omega)), -1, 0)
+
+
+def mu_sweep(sys, blk, omega=None, *, refine_rounds=10, n_peaks=3, lower="peaks", progress=None,
+             solver=None, freq_rtol=1e-4, screen_maxiter=40, **mussv_kw):
+    """mussv over frequency with a grid that refines itself around the peaks.
+
+    sys: python-control StateSpace/TransferFunction (its frequency response is the M
+    matrix), an FRD (evaluated on its own grid only: no refinement), or a callable
+    omega -> (N, n, m) stack of matrices.
+    omega: initial grid (default 100 log-spaced points over the system's poles' range).
+    Each refinement round inserts points around the n_peaks largest local maxima of the
+    upper bound (real-parameter peaks are narrow), until the neighbours of each of these
+    peaks are closer than freq_rtol (relative) or refine_rounds is reached.
+    lower: "peaks" (default) computes the lower bound (and its perturbation) only at the
+    n_peaks largest local maxima of the final upper bound and up to 8 grid points within 10 % of
+    each peak's frequency (NaN elsewhere: the lower bound
+    matters at the peak and costs more than the upper bound); True everywhere; False never.
+    solver: replaces mussv (same call and result attributes), e.g. a skew-mu solver.
+    screen_maxiter: with mussv, every frequency is first bounded with this few iterations
+    (a valid but looser bound); then, largest first, frequencies are re-optimised with the full
+    iteration count until no screened value exceeds the largest re-optimised one, so the
+    peak is as tight as a full run at every point while far-below-peak points stay cheap
+    (None: full iterations everywhere)."""
+    import control as ct
+
+    screening = solver is None and screen_maxiter is not None
+    solver = solver or mussv
+    full_kw = dict(mussv_kw)
+    screen_kw = {**mussv_kw, "maxiter": min(screen_maxiter, mussv_kw.get("maxiter", 300))} if screening else full_kw
+
+    is_lti = isinstance(sys, ct.LTI)
+    if omega is None and isinstance(sys, ct.FrequencyResponseData):
+        omega = np.asarray(sys.omega)
+    if omega is None:
+        omega = _default_grid(sys) if is_lti else None
+    if omega is None:
+        raise MuInputError("omega is required when sys is a callable")
+    omega = np.unique(np.asarray(omega, float))
+    if omega.size == 0 or np.any(omega < 0) or not np.all(np.isfinite(omega)):
+        raise MuInputError(f"omega must be finite, non-negative frequencies, got {omega!r}")
+    store = {}
+    response = (lambda ws: frequency_response(sys, ws)) if is_lti else sys
+
+    polished = set()  # frequencies bounded with the full iteration count
+
+    def evaluate(ws, with_lower, full=not screening):
+        ws = np.array([w for w in ws if w not in store or (with_lower and np.isnan(store[w][1]))
+                       or (full and w not in polished)])
+        if ws.size == 0:
+            return
+        res = solver(response(ws), blk, lower=with_lower, progress=progress, **(full_kw if full else screen_kw))
+        for i, w in enumerate(ws):
+            lo = res.lower[i] if with_lower else (store[w][1] if w in store else np.nan)
+            delta = res.delta[i] if with_lower or w not in store else store[w][2]
+            up = res.upper[i] if w not in store else min(store[w][0], res.upper[i])
+            store[w] = (max(up, lo) if np.isfinite(lo) else up, lo, delta)  # bounds never cross
+            if full:
+                polished.add(w)
+
+    def polish():
+        # re-optimise, largest screened bound first, until none exceeds the best full bound
+        while screening:
+            peak = max((store[w][0] for w in polished), default=-np.inf)
+            todo = sorted((w for w in store if w not in polished and store[w][0] > peak),
+                          key=lambda w: -store[w][0])[:4]
+            if not todo:
+                return
+            evaluate(todo, False, full=True)
+
+    evaluate(omega, lower is True)
+    polish()
+    fr = is_lti and isinstance(sys, ct.FrequencyResponseData)
+    for _ in range(0 if fr else refine_rounds):
+        ws = np.array(sorted(store))
+        ub = np.array([store[w][0] for w in ws])
+        new = []
+        for k in _local_maxima(ub)[:n_peaks]:
+            lo_w = ws[max(k - 1, 0)]
+            hi_w = ws[min(k + 1, len(ws) - 1)]
+            if hi_w - lo_w <= freq_rtol * max(ws[k], 1e-12):
+                continue  # this peak is resolved
+            new.extend(np.geomspace(lo_w, hi_w, 7)[1:-1] if lo_w > 0 else np.linspace(lo_w, hi_w, 7)[1:-1])
+        if not new:
+            break
+        evaluate(new, lower is True)
+        polish()
+    ws = np.array(sorted(store))
+    if lower == "peaks":
+        # The lower bound's own peak can sit beside the upper bound's (real-mu lower bounds are not
+        # smooth; on the suspension model 0.61 at the upper peak, 0.83 at 4 % higher frequency):
+        # evaluate it at each peak and at up to 8 more grid points within 10 % of its frequency.
+        ub = np.array([store[w][0] for w in ws])
+        near = set()
+        for k in _local_maxima(ub)[:n_peaks]:
+            band = np.flatnonzero((ws >= ws[k] / 1.1) & (ws <= ws[k] * 1.1))
+            near.add(k)
+            near.update(band[np.linspace(0, len(band) - 1, min(len(band), 8)).round().astype(int)])
+        evaluate(ws[sorted(near)], True, full=True)
+    ub = np.array([store[w][0] for w in ws])
+    lb = np.array([store[w][1] for w in ws])
+    ku = int(np.argmax(ub))
+    kl = int(np.nanargmax(lb)) if np.any(np.isfinite(lb)) else ku
+    return SweepResult(ws, ub, lb, float(ub[ku]), float(np.nan_to_num(lb[kl])), float(ws[ku]), float(ws[kl]),
+                       store[ws[kl]][2])
+
+
+def _local_maxima(y):
+    """Indices of local maxima of y, largest first."""
+    idx = [k for k in range(len(y))
+           if (k == 0 or y[k] >= y[k - 1]) and (k == len(y) - 1 or y[k] >= y[k + 1])]
+    return sorted(idx, key=lambda k: -y[k])
+
+
+def _default_grid(sys, n=100):
+    import control as ct
+
+    p = np.abs(ct.poles(sys)) if not isinstance(sys, ct.FrequencyResponseData) else np.array([])
+    p = p[p > 0]
+    lo, hi = (p.min() / 100, p.max() * 100) if p.size else (1e-2, 1e2)
+    return np.concatenate([[0.0], np.geomspace(lo, hi, n)])

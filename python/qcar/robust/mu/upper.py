@@ -1,0 +1,412 @@
+"""Upper bound: Osborne balancing, the block frame and the D-G scalings optimised by (L-)BFGS
+on a soft-max of the scaled eigenvalues; the certificate check."""
+from __future__ import annotations
+
+import numpy as np
+from scipy import optimize
+
+from .structure import BlockStructure, MuInputError
+
+
+def _groups(st):
+    """Index groups that share one Osborne scale: each index of a repeated block alone,
+    a full block as one group."""
+    groups = []
+    for b, sl in zip(st.blocks, st.slots):
+        if b.kind == "full":
+            groups.append(sl)
+        else:
+            groups.extend(sl[i : i + 1] for i in range(b.size))
+    return groups
+
+
+def osborne(Mp, st, sweeps=30):
+    """Osborne balancing of |M|^2 with D constant over full blocks; vectorised over the stack.
+
+    Returns log-scales x (N, S) such that diag(e^x) M diag(e^-x) has balanced row/column
+    norms; it minimises the Frobenius norm, a good start for the spectral-norm problem."""
+    A = np.abs(Mp) ** 2
+    N, S, _ = A.shape
+    x = np.zeros((N, S))
+    groups = _groups(st)
+    for _ in range(sweeps):
+        biggest = 0.0
+        for g in groups:
+            mask = np.ones(S, bool)
+            mask[g] = False
+            e = np.exp(2 * x)
+            # row norm^2 of the group (scaled), column norm^2
+            r = np.einsum("nij,nj->n", A[:, g][:, :, mask], 1 / e[:, mask]) * e[:, g[0]]
+            c = np.einsum("nji,nj->n", A[:, mask][:, :, g], e[:, mask]) / e[:, g[0]]
+            ok = (r > 1e-300) & (c > 1e-300)
+            step = np.where(ok, 0.25 * np.log(np.where(ok, c, 1) / np.where(ok, r, 1)), 0.0)
+            x[:, g] += step[:, None]
+            biggest = max(biggest, float(np.abs(step).max(initial=0.0)))
+        x -= x.mean(axis=1, keepdims=True)
+        if biggest < 1e-3:  # balanced to 0.1 %: plenty for a starting point
+            break
+    return np.clip(x, -30, 30)
+
+
+def _psd_sqrt(A):
+    """(A^1/2, A^-1/2) of a Hermitian positive definite matrix."""
+    w, V = np.linalg.eigh(0.5 * (A + A.conj().T))
+    w = np.sqrt(np.maximum(w, 1e-300))
+    return (V * w) @ V.conj().T, (V / w) @ V.conj().T
+
+
+_FRAME_STEP = 3.0  # largest log-change of a block scaling per sweep
+_FRAME_RTOL = 1e-5  # largest rounding error of a full frame, relative to the balanced norm
+
+
+def block_frame(Mp, st, logd, sweeps=30, tol=1e-3, full=True):
+    """Block-diagonal T commuting with the structure that balances the padded M.
+
+    Starts from Osborne's diag(e^logd), then (full=True), for each repeated scalar block of
+    size > 1, adds a full scaling R_i: with the row and column Gram matrices P_i, Q_i of the
+    block in the current R diag(e) M diag(e)^-1 R^-1, D_i solving D_i P_i D_i = Q_i (the
+    geometric mean P_i^-1 # Q_i) is the matrix analogue of an Osborne step; its fixed point
+    is stationary for the Frobenius norm.  (Off-block Grams alone, as in Osborne, are singular
+    when the block couples to few other channels.)  mu, the D-G bound and every Delta are
+    unchanged by the similarity (T commutes with Delta), but the scalings the optimiser then
+    has to find are far better conditioned: on the paper's trim-point LFR (delta_TP repeated
+    20 times, Gram eigenvalues spanning 1e12) L-BFGS from Osborne's start stalled 20-140 %
+    above the LMI optimum (2.4x at 1 rad/s), from this frame within 0-12 %.
+
+    A diagonal scaling is exact entry by entry in floating point; a full one mixes entries of
+    different size, so M' carries an absolute rounding error up to err = eps S ||R|| ||M_osb||
+    ||R^-1||, returned so that the bound can account for it (_upper_in_frame).  Where err
+    exceeds _FRAME_RTOL of the balanced norm (a block that needs a huge rotation, or a decoupled
+    direction that the Frobenius step keeps stretching) the frame falls back to Osborne's.
+    Returns (T, T^-1, M' = T M T^-1, err; err = 0 for Osborne's frame)."""
+    e = np.exp(logd)
+    Mo = (e[:, None] * Mp) / e[None, :]
+    rep = [sl for b, sl in zip(st.blocks, st.slots) if b.kind != "full" and b.size > 1] if full else []
+    scale = float(np.abs(Mo).max())
+    R = np.eye(st.size, dtype=complex)
+    if rep and scale > 0:
+        R = _frame_rotation(Mo / scale, rep, sweeps, tol)
+        Ri = np.linalg.inv(R)
+        Mt = R @ Mo @ Ri  # directly, not the sweeps' running product
+        err = np.finfo(float).eps * st.size * np.linalg.norm(R, 2) * np.linalg.norm(Mo, 2) * np.linalg.norm(Ri, 2)
+        if err <= _FRAME_RTOL * np.linalg.norm(Mt, 2):
+            return R * e[None, :], Ri / e[:, None], Mt, err
+    return np.diag(e).astype(complex), np.diag(1 / e).astype(complex), Mo, 0.0
+
+
+def _frame_rotation(Mt, rep, sweeps, tol):
+    """Block-diagonal R (identity outside the repeated blocks rep) of block_frame's sweeps."""
+    Mt = Mt.copy()
+    R = np.eye(Mt.shape[0], dtype=complex)
+    for _ in range(sweeps):
+        worst = 0.0
+        for sl in rep:
+            Rb, Cb = Mt[sl], Mt[:, sl]
+            P, Q = Rb @ Rb.conj().T, Cb.conj().T @ Cb
+            k, big = len(sl), max(np.trace(P).real, np.trace(Q).real)
+            if not big > 0:
+                continue  # the block is decoupled: nothing to balance
+            I = 1e-12 * big * np.eye(k)
+            Ph, Pih = _psd_sqrt(P + I)
+            w, V = np.linalg.eigh(Pih @ _psd_sqrt(Ph @ (Q + I) @ Ph)[0] @ Pih)
+            w = np.clip(np.log(np.maximum(w, 1e-300)), -_FRAME_STEP, _FRAME_STEP)
+            Rh, Rih = (V * np.exp(w / 2)) @ V.conj().T, (V * np.exp(-w / 2)) @ V.conj().T
+            R[sl] = Rh @ R[sl]
+            Mt[sl] = Rh @ Mt[sl]
+            Mt[:, sl] = Mt[:, sl] @ Rih
+            worst = max(worst, float(np.abs(w).max()))
+        if worst < tol:
+            break
+    return R
+
+
+class _Upper:
+    """Objective lambda_max(Mh^H Mh + j(G Mh - Mh^H G)), Mh = T M T^-1, and its gradient.
+
+    Parameters: for a repeated block T_i = diag(e^s) C with C unit upper triangular
+    (D_i = T_i^H T_i: k log-scales and the k(k-1)/2 complex entries of C), for a full block
+    log t_i (T_i = t_i I), for a real block the k^2 real parameters of a Hermitian Ghat_i.
+    Log-scales matter: the optimal D of real-parameter problems often spans 1e4..1e7, which a
+    gradient method crosses slowly in linear coordinates."""
+
+    def __init__(self, Mp, st):
+        self.M, self.st, self.S = Mp, st, st.size
+        self.stop_below = 0.0  # stop early once lambda_max is below this (a target reached)
+        S = self.S
+        n = 0
+        self.full_t, self.rep, self.gblk = [], [], []
+        for b, sl in zip(st.blocks, st.slots):
+            if b.kind == "full":
+                self.full_t.append((n, sl))
+                n += 1
+            else:
+                k = b.size
+                self.rep.append((n, sl, np.triu_indices(k, 1)))
+                n += k * k
+        for b, sl in zip(st.blocks, st.slots):
+            if b.kind == "real":
+                k = b.size
+                iu = np.triu_indices(k, 1)
+                d = sl * S + sl
+                up = sl[iu[0]] * S + sl[iu[1]]
+                lo = sl[iu[1]] * S + sl[iu[0]]
+                self.gblk.append((n, k, d, up, lo))
+                n += k * k
+        self.n = n
+
+    def unpack(self, x):
+        S = self.S
+        T = np.zeros(S * S, complex)
+        Ti = np.zeros((S, S), complex)
+        G = np.zeros(S * S, complex)
+        for i0, sl in self.full_t:
+            e = np.exp(np.clip(x[i0], -50, 50))
+            T[sl * S + sl] = e
+            Ti[sl, sl] = 1 / e
+        T = T.reshape(S, S)
+        for i0, sl, iu in self.rep:
+            e, C = self._rep_factors(x, i0, len(sl), iu)
+            blk = slice(sl[0], sl[-1] + 1)
+            T[blk, blk] = e[:, None] * C
+            Ti[blk, blk] = np.linalg.inv(C) / e[None, :]
+        for i0, k, d, up, lo in self.gblk:
+            m = len(up)
+            G[d] = x[i0 : i0 + k]
+            a, b = x[i0 + k : i0 + k + m], x[i0 + k + m : i0 + k + 2 * m]
+            G[up] = a + 1j * b
+            G[lo] = a - 1j * b
+        return T, Ti, G.reshape(S, S)
+
+    @staticmethod
+    def _rep_factors(x, i0, k, iu):
+        """(e^s, C) of a repeated block's T = diag(e^s) C."""
+        m = len(iu[0])
+        e = np.exp(np.clip(x[i0 : i0 + k], -50, 50))
+        C = np.eye(k, dtype=complex)
+        C[iu] = x[i0 + k : i0 + k + m] + 1j * x[i0 + k + m : i0 + k + 2 * m]
+        return e, C
+
+    def hermitian(self, x):
+        T, Ti, G = self.unpack(x)
+        Mh = T @ self.M @ Ti
+        MhH = Mh.conj().T
+        GM = G @ Mh
+        H = MhH @ Mh + 1j * (GM - GM.conj().T)
+        return 0.5 * (H + H.conj().T), T, Ti, G, Mh
+
+    def value(self, x):
+        H = self.hermitian(x)[0]
+        if not np.all(np.isfinite(H)):
+            return np.inf
+        return np.linalg.eigvalsh(H)[-1]
+
+    def fun(self, x, tau):
+        """Soft-max of the eigenvalues (>= lambda_max) and its gradient."""
+        try:
+            H, T, Ti, G, Mh = self.hermitian(x)
+            if not np.all(np.isfinite(H)):
+                return np.inf, np.zeros_like(x)
+            lam, V = np.linalg.eigh(H)
+        except np.linalg.LinAlgError:
+            return np.inf, np.zeros_like(x)
+        if lam[-1] < self.stop_below:
+            raise _NonPositive(x)
+        w = np.exp((lam - lam[-1]) / tau)
+        sw = w.sum()
+        f = lam[-1] + tau * np.log(sw)
+        W = (V * (w / sw)) @ V.conj().T
+        E = 2 * W @ (Mh.conj().T + 1j * G)
+        TiE = Ti @ E
+        K = (self.M @ TiE - TiE @ Mh).ravel()
+        MW = Mh @ W
+        F = (1j * (MW - MW.conj().T)).ravel()  # j(Mh W - W Mh^H), W Hermitian
+        g = np.empty_like(x)
+        for i0, sl in self.full_t:
+            g[i0] = np.exp(x[i0]) * np.real(K[sl * self.S + sl].sum())
+        K = K.reshape(self.S, self.S)
+        for i0, sl, iu in self.rep:
+            # df = Re tr(K_b dT) over the block; with T = E C: dT = dE C + E dC
+            k, m = len(sl), len(iu[0])
+            e, C = self._rep_factors(x, i0, k, iu)
+            Kb = K[sl[0] : sl[-1] + 1, sl[0] : sl[-1] + 1]
+            g[i0 : i0 + k] = e * np.real(np.einsum("ab,ba->a", C, Kb))
+            gc = (e[:, None] * Kb.T)[iu]  # d f / d C_ab = K_ba e_a (complex: Re, -Im)
+            g[i0 + k : i0 + k + m] = gc.real
+            g[i0 + k + m : i0 + k + 2 * m] = -gc.imag
+        for i0, k, d, up, lo in self.gblk:
+            m = len(up)
+            Fab, Fba = F[up], F[lo]
+            g[i0 : i0 + k] = F[d].real
+            g[i0 + k : i0 + k + m] = (Fab + Fba).real
+            g[i0 + k + m : i0 + k + 2 * m] = Fab.imag - Fba.imag
+        return f, g
+
+
+class _NonPositive(Exception):
+    """lambda_max below the stop level (0, or target^2): raised to stop the optimiser."""
+
+    def __init__(self, x):
+        self.x = x
+
+
+_TAUS = (1e-2, 1e-3, 1e-4)  # soft-max widths relative to the starting bound
+_DENSE_BFGS_MAX = 200  # parameters up to which the upper bound uses dense BFGS (L-BFGS beyond)
+
+
+class _StallStop:
+    """Optimiser callback: stop a stage once the objective has gained less than a relative
+    _STALL_RTOL over the last _STALL_WINDOW iterations (BFGS has no ftol of its own)."""
+
+    def __init__(self):
+        self.hist = []
+
+    def __call__(self, intermediate_result):
+        f = float(intermediate_result.fun)
+        self.hist.append(f)
+        if len(self.hist) > _STALL_WINDOW and self.hist[-1 - _STALL_WINDOW] - f <= _STALL_RTOL * abs(f):
+            raise StopIteration
+
+
+_STALL_WINDOW, _STALL_RTOL = 20, 1e-5
+
+
+def _upper_one(Mp, st, x0, maxiter, taus=None, target=None):
+    """Minimise the scaled eigenvalue for one padded matrix.  Returns (beta, x, problem).
+
+    A soft-max of width tau over-estimates lambda_max by at most tau*log(n); shrinking tau
+    in stages lets L-BFGS work on a smooth function while converging to the non-smooth
+    optimum (the eigenvalue is typically multiple there)."""
+    prob = _Upper(Mp, st)
+    prob.stop_below = 0.0 if target is None else target**2
+    best_x, best = x0, prob.value(x0)
+    if best < prob.stop_below:
+        return float(np.sqrt(max(best, 0.0))), best_x, prob
+    x = x0
+    scale = max(best, 1e-300)
+
+    def scaled(x, tau):
+        # L-BFGS-B's ftol test is relative to max(|f|, 1): an objective far below 1 (a matrix
+        # normalised by sigma_max, whose balanced bound is much smaller) stops it at once.
+        f, g = prob.fun(x, tau)
+        return f / scale, g / scale
+
+    # Dense BFGS converges far better than L-BFGS on the ill-conditioned scalings of
+    # real-parameter problems (suspension model: within 1 % of the LMI optimum where
+    # L-BFGS stalled 5-150 % above it); its O(n^2) update only pays up to a couple of hundred
+    # parameters.
+    dense = prob.n <= _DENSE_BFGS_MAX
+    opts = {"maxiter": maxiter, "gtol": 1e-10} if dense else {"maxiter": maxiter, "gtol": 1e-10, "ftol": 1e-10}
+    try:
+        for rel in taus or _TAUS:
+            res = optimize.minimize(scaled, x, args=(rel * scale,), jac=True, callback=_StallStop(),
+                                    method="BFGS" if dense else "L-BFGS-B", options=opts)
+            v = prob.value(res.x)
+            if v < best:
+                best, best_x = v, res.x
+            x = best_x
+    except _NonPositive as stop:
+        return float(np.sqrt(max(prob.value(stop.x), 0.0))), stop.x, prob
+    return float(np.sqrt(max(best, 0.0))), best_x, prob
+
+
+def _scalings_from(prob, x, st, T0):
+    """Padded-coordinate D = T^H T and G = T^H Ghat T with T = T_opt T0 (the optimiser's
+    scaling of the frame T0 M T0^-1), returned on M's rows/columns."""
+    T, _, Gh = prob.unpack(x)
+    T = T @ T0
+    D = T.conj().T @ T
+    G = T.conj().T @ Gh @ T
+    D = 0.5 * (D + D.conj().T)
+    G = 0.5 * (G + G.conj().T)
+    return D[np.ix_(st.prow, st.prow)], D[np.ix_(st.pcol, st.pcol)], G[np.ix_(st.pcol, st.prow)]
+
+
+def check_upper_bound(M, blk, beta, scalings, rtol=1e-8):
+    """Re-check ``mu(M) <= beta`` from the scalings alone.
+
+    Verifies the structure of D and G (block diagonal, D Hermitian positive definite and
+    a multiple of identity on full blocks, G Hermitian and only on real blocks) and evaluates
+    ``lambda_max(M^H D_l M - beta^2 D_r + j (G M - M^H G^H)) <= rtol * (||M^H D_l M|| + beta^2 ||D_r||)``.
+    Returns (ok, lambda_max).  Works on one matrix (scalings from a single result)."""
+    st = BlockStructure(blk)
+    M = st.check_matrix(M)[0]
+    Dl, Dr, G = (np.asarray(a, complex) for a in (scalings.D_l, scalings.D_r, scalings.G))
+    if Dl.shape != (st.rows,) * 2 or Dr.shape != (st.cols,) * 2 or G.shape != (st.cols, st.rows):
+        raise MuInputError("scalings do not match the block structure (check D_l, D_r, G shapes)")
+    return _certified(M, st, beta, Dl, Dr, G, rtol, with_lmax=True)
+
+
+def _certified(M, st, beta, Dl, Dr, G, rtol=1e-8, with_lmax=False):
+    """check_upper_bound on parsed input: ok (and lambda_max)."""
+    scale = max(np.abs(Dl).max(), np.abs(Dr).max(), 1e-300)
+    ok = _structure_ok(st, Dl, Dr, G, 1e-9 * scale)
+    L = M.conj().T @ Dl @ M - beta**2 * Dr + 1j * (G @ M - M.conj().T @ G.conj().T)
+    L = 0.5 * (L + L.conj().T)
+    lmax = np.linalg.eigvalsh(L)[-1]
+    tol = rtol * (np.linalg.norm(M.conj().T @ Dl @ M, 2) + beta**2 * np.linalg.norm(Dr, 2))
+    ok = bool(ok and lmax <= tol)
+    return (ok, float(lmax)) if with_lmax else ok
+
+
+def _structure_ok(st, Dl, Dr, G, tol):
+    """D block diagonal Hermitian PD with the commuting pattern; G only on real blocks."""
+    Dl_s, Dr_s, G_s = np.zeros_like(Dl), np.zeros_like(Dr), np.zeros_like(G)
+    for b, ir, ic in zip(st.blocks, st.mrows, st.mcols):
+        bl, br = Dl[np.ix_(ir, ir)], Dr[np.ix_(ic, ic)]
+        if b.kind == "full":
+            d = np.real(bl[0, 0])
+            if not (np.allclose(bl, d * np.eye(b.c), atol=tol) and np.allclose(br, d * np.eye(b.r), atol=tol)):
+                return False
+        elif not np.allclose(bl, br, atol=tol):
+            return False
+        if b.kind == "real":
+            G_s[np.ix_(ic, ir)] = G[np.ix_(ic, ir)]
+        Dl_s[np.ix_(ir, ir)], Dr_s[np.ix_(ic, ic)] = bl, br
+    if not (np.allclose(Dl, Dl_s, atol=tol) and np.allclose(Dr, Dr_s, atol=tol) and np.allclose(G, G_s, atol=tol)):
+        return False
+    if not (np.allclose(Dl, Dl.conj().T, atol=tol) and np.allclose(Dr, Dr.conj().T, atol=tol)):
+        return False
+    for b, ic, ir in zip(st.blocks, st.mcols, st.mrows):
+        if b.kind == "real" and not np.allclose(G[np.ix_(ic, ir)], G[np.ix_(ic, ir)].conj().T, atol=tol):
+            return False
+    return np.linalg.eigvalsh(0.5 * (Dl + Dl.conj().T))[0] > 0 and np.linalg.eigvalsh(0.5 * (Dr + Dr.conj().T))[0] > 0
+
+
+def _upper_in_frame(M, Mp, st, logd, x_prev, maxiter, target, full=True):
+    """Upper bound and certificate from the optimiser run on the balanced frame T0 M T0^-1
+    (mu is homogeneous and similarity-invariant), normalised by its norm (the starting bound)
+    so that the objective starts at 1 whatever the scaling of M.  The certificate is checked
+    on M itself; if a rotated frame's fails, the bound is recomputed in Osborne's frame.
+    Returns (upper, beta, s, x, problem, T0^-1, (D_l, D_r, G)) with upper >= beta * s."""
+    T0, T0i, Mb, err = block_frame(Mp, st, logd, full=full)
+    s = np.linalg.norm(Mb, 2)
+    Mn = Mb / s
+    prob = _Upper(Mn, st)
+    tn = None if target is None else target / s
+    beta, x, prob = _upper_one(Mn, st, np.zeros(prob.n), maxiter, target=tn)
+    if x_prev is not None and beta > 0 and (tn is None or beta >= tn):
+        b2, x2, p2 = _upper_one(Mn, st, x_prev, maxiter, target=tn)  # (x_prev: the previous frame's)
+        if b2 < beta:
+            beta, x, prob = b2, x2, p2
+    Dl, Dr, G = _scalings_from(prob, x, st, T0)
+    G = G * s  # undo the normalisation: the LMI in M has G scaled by ||M||
+    upper = _rounding_safe(prob, x, beta, err / s) * s
+    if err > 0:
+        ok = _certified(M, st, upper * (1 + 1e-6), Dl, Dr, G)
+        if not ok or upper > beta * s * (1 + 1e-6):
+            osb = _upper_in_frame(M, Mp, st, logd, x_prev, maxiter, target, full=False)
+            if not ok or osb[0] < upper:
+                return osb
+    return upper, beta, s, x, prob, T0i, (Dl, Dr, G)
+
+
+def _rounding_safe(prob, x, beta, e):
+    """beta raised so that it bounds the D-G value of every matrix within e (2-norm) of the
+    optimiser's: with Mh = T M T^-1 the certified matrix moves by d <= cond(T) e, and
+    lambda_max(Mh^H Mh + j(Ghat Mh - Mh^H Ghat)) by at most (2 ||Mh|| + 2 ||Ghat|| + d) d."""
+    if e == 0:
+        return beta
+    T, Ti, Gh = prob.unpack(x)
+    d = np.linalg.norm(T, 2) * np.linalg.norm(Ti, 2) * e
+    Mh = T @ prob.M @ Ti
+    return float(np.sqrt(beta**2 + (2 * np.linalg.norm(Mh, 2) + 2 * np.linalg.norm(Gh, 2) + d) * d))
