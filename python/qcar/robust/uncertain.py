@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .wellposed import checked_inverse
+
 __all__ = [
     "UncertainError",
     "IllPosedError",
@@ -400,10 +402,10 @@ def _interconnect(sys, Tin, K, Tout):
     A, B1, B2, C1, C2, D11, D12, D21, D22 = sys.parts()
     Tin, K, Tout = (np.atleast_2d(np.asarray(m)) for m in (Tin, K, Tout))
     Ib = np.eye(D22.shape[0])
-    L = np.eye(K.shape[0]) - K @ D22
-    if np.linalg.cond(L) > 1e12:
+    KD = K @ D22
+    E = checked_inverse(np.eye(K.shape[0]) - KD, np.eye(K.shape[0]) + np.abs(KD))
+    if E is None:
         raise IllPosedError("ill-posed interconnection: I - K D is singular (an algebraic loop with unit gain)")
-    E = np.linalg.inv(L)
     EK, ET = E @ K, E @ Tin
     An = A + B2 @ EK @ C2
     B1n, B2n = B1 + B2 @ EK @ D21, B2 @ ET
@@ -461,9 +463,9 @@ def inv(sys):
     uncertain scalar bounded away from zero): u = D22^-1 (y - C2 x - D21 w)."""
     sys = as_uncertain(sys)
     A, B1, B2, C1, C2, D11, D12, D21, D22 = sys.parts()
-    if D22.shape[0] != D22.shape[1] or np.linalg.cond(D22) > 1e12:
+    Di = checked_inverse(D22, D22) if D22.shape[0] == D22.shape[1] else None
+    if Di is None:
         raise UncertainError(f"cannot divide by an object of shape {sys.shape} whose feedthrough is not invertible")
-    Di = np.linalg.inv(D22)
     An = A - B2 @ Di @ C2
     B1n, B2n = B1 - B2 @ Di @ D21, B2 @ Di
     C1n, D11n, D12n = C1 - D12 @ Di @ C2, D11 - D12 @ Di @ D21, D12 @ Di
