@@ -127,7 +127,8 @@ def _summary(a, R, spec, kind, plant) -> dict:
                 critical_frequency_hz=fin(a.critical_frequency / (2 * math.pi)),
                 worst=a.worst, lfr_size=a.lfr_size, lfr_blocks=a.sizes,
                 fit_max_rel_error=max((r["max_rel"] for r in plant.report), default=0.0),
-                nominally_stable=bool(a.result.nominally_stable), n_frequencies=int(len(a.omega)))
+                nominally_stable=bool(a.result.nominally_stable), n_frequencies=int(len(a.omega)),
+                guarantee=getattr(a.result, "guarantee", "grid points only"))
 
 
 def _print(o) -> None:
@@ -139,6 +140,7 @@ def _print(o) -> None:
         return
     print(f"  mu upper peak {o['mu_upper_peak']:.4f}, lower peak {o['mu_lower_peak']:.4f} -> {verdict}"
           f" (margin {o['margin']:.3f} of the specified uncertainty)")
+    print(f"  upper bound proved on: {o['guarantee']}")
     if o["critical_frequency"] is not None:
         print(f"  critical frequency {o['critical_frequency']:.1f} rad/s ({o['critical_frequency_hz']:.2f} Hz)")
     w = o["worst"]

@@ -32,8 +32,12 @@ def test_robstab_peak_at_infinite_frequency_reports_checkable_values():
     at a finite frequency, and put a pole on the imaginary axis there."""
     d = ucomplex("d", 0.0, radius=1.0)
     T = (0.9 * s + 0.5) / (s + 1)
-    m = robstab(feedback(ct.tf(1, 1), T * d))
+    sys = feedback(ct.tf(1, 1), T * d)
+    m = robstab(sys, guarantee=False)  # the gridded bounds: exact here
     assert m.lower == pytest.approx(1 / 0.9, rel=1e-6)
+    proved = robstab(sys)  # proved on [0, inf] at the peak plus the interval margin 1e-3
+    assert 1 / 0.9 / (1 + 1.001e-3) <= proved.lower <= 1 / 0.9 and proved.guarantee == "whole frequency axis"
+    assert proved.upper == pytest.approx(m.upper, rel=1e-12)
     assert m.upper == pytest.approx(1 / 0.9, rel=1e-6)
     assert np.isfinite(m.critical_frequency) and m.critical_frequency > 100
     w = m.critical_frequency

@@ -3,8 +3,8 @@ systems as LFTs, robust stability and worst-case gain).  Knows nothing about sus
 
     from qcar.robust import mussv, ureal, ucomplex, ultidyn, lft, robstab
 """
-from .analysis import (RobStabResult, SkewMuResult, WcGainResult, allpass_interpolation, robstab,
-                       skew_mussv, wcgain)
+from .analysis import (RobStabResult, SkewMuResult, WcGainResult, allpass_interpolation, check_certificate,
+                       robstab, skew_mussv, wcgain)
 from .mu import (BlockStructure, MuInputError, MuResult, Scalings, SweepResult, check_upper_bound,
                  lmi_upper_bound, mu_sweep, mussv, verify_delta)
 from .uncertain import (IllPosedError, UComplex, UncertainError, UncertainSystem, UReal, ULTIDyn, append,
@@ -14,7 +14,7 @@ from .uncertain import (IllPosedError, UComplex, UncertainError, UncertainSystem
 __all__ = [
     "mussv", "check_upper_bound", "verify_delta", "lmi_upper_bound", "mu_sweep", "skew_mussv",
     "ureal", "ucomplex", "ultidyn", "lft", "lftdata", "feedback", "series", "parallel", "append",
-    "hstack", "vstack", "inv", "usample", "as_uncertain", "robstab", "wcgain",
+    "hstack", "vstack", "inv", "usample", "as_uncertain", "robstab", "check_certificate", "wcgain",
     "allpass_interpolation", "MuResult", "Scalings", "SweepResult", "BlockStructure",
     "RobStabResult", "WcGainResult", "SkewMuResult", "UncertainSystem", "UReal", "UComplex",
     "ULTIDyn", "MuInputError", "UncertainError", "IllPosedError",

@@ -19,9 +19,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .mu import BlockStructure, MuInputError, MuResult, mu_sweep, mussv
+from .mu.intervals import CoverageCheck, LFTData, check_coverage, cover
 from .uncertain import IllPosedError, UComplex, ULTIDyn, UReal, UncertainError, as_uncertain, lftdata
 
-__all__ = ["robstab", "wcgain", "skew_mussv", "RobStabResult", "WcGainResult", "SkewMuResult",
+__all__ = ["robstab", "check_certificate", "wcgain", "skew_mussv", "RobStabResult", "WcGainResult", "SkewMuResult",
            "allpass_interpolation"]
 
 
@@ -180,16 +181,24 @@ class RobStabResult:
     max_real_pole: float  # largest real part of the poles at `destabilizing`
     nominally_stable: bool
     sweep: object = field(repr=False, default=None)
+    guarantee: str = "grid points only"  # or "whole frequency axis" (lower is proved on [0, inf])
+    coverage: object = field(repr=False, default=None)  # the intervals and scalings (check_certificate)
 
 
-def robstab(sys, omega=None, *, fixed=(), tol=1e-6, progress=None, **mussv_kw):
+_COVER_RTOL = 1e-3  # the proved bound may exceed the sweep's peak by this much (interval margin)
+
+
+def robstab(sys, omega=None, *, fixed=(), tol=1e-6, progress=None, guarantee=True, **mussv_kw):
     """Robust stability margin of an uncertain system (see module docstring).
 
     omega: frequency grid (rad/s; default from the poles, refined around peaks).
     fixed: names of uncertain atoms held within their ranges (skew mu) while the others
         scale; the margin then refers to the other atoms only.
     tol: how far left of the imaginary axis a pole may lie and still count as verified
-        (relative to 1 + critical frequency)."""
+        (relative to 1 + critical frequency).
+    guarantee: prove the upper bound on mu (the margin's lower bound) on the whole frequency
+        axis with frequency intervals (continuous time, no fixed atoms; see mu.intervals).
+        The result's guarantee field says which guarantee it carries."""
     A, B, C, D, blk, names, nw, nz, dt, atoms = _lft_matrices(sys)
     fixed = set(fixed)
     if fixed - set(names):
@@ -221,6 +230,14 @@ def robstab(sys, omega=None, *, fixed=(), tol=1e-6, progress=None, **mussv_kw):
                 if hi.lower[0] > peak_l:
                     peak_l, wl, Delta = float(hi.lower[0]), w_hi, hi.delta[0]
         peak_u = max(peak_u, inf.upper)
+    coverage, kind = None, "grid points only"
+    if guarantee and not any(fixed_mask) and not dt:
+        coverage = _cover(A, B1, C1, D11, blk, sw, peak_u)
+        kind = coverage.guarantee
+        cand = _missed_peaks(coverage, resp, blk, peak_u)
+        if cand is not None and cand[0] > peak_l:
+            peak_l, wl, Delta = cand
+        peak_u = coverage.upper
     peak_u = max(peak_u, peak_l, limit_l)
     lower = 1 / peak_u if peak_u > 0 else float("inf")
     upper = 1 / max(peak_l, limit_l) if max(peak_l, limit_l) > 0 else float("inf")
@@ -229,7 +246,52 @@ def robstab(sys, omega=None, *, fixed=(), tol=1e-6, progress=None, **mussv_kw):
         destab = _engineering_values(Delta, blk, names, atoms, wl)
         destab.update({n: atoms[n].value(0.0) for n in fixed if n not in destab})
         verified, growth = _verify_destabilising(sys, destab, dt, tol * (1 + wl))
-    return RobStabResult(lower, upper, wl, destab, verified, growth, True, sw)
+    return RobStabResult(lower, upper, wl, destab, verified, growth, True, sw, kind, coverage)
+
+
+def _cover(A, B1, C1, D11, blk, sw, peak_u):
+    """Coverage of [0, inf] at the sweep's peak (plus _COVER_RTOL), from the sweep's own
+    certificates.  A zero peak (real parameters that never line up on the grid) is proved at
+    1e-6 of the largest singular value on the grid instead (a margin of 1e6 / sigma)."""
+    data = LFTData(A, B1, C1, D11)
+    if not peak_u > 0:
+        peak_u = 1e-6 * max(max((np.linalg.norm(data.response(w)[0], 2) for w in sw.omega), default=0.0), 1e-300)
+    return cover(data, blk, peak_u * (1 + _COVER_RTOL), sw.certificates, rtol=_COVER_RTOL)
+
+
+def _missed_peaks(coverage, resp, blk, peak_u, n=8):
+    """Lower bound at the centres of the intervals that needed a level above the sweep's peak
+    (a peak the grid missed): (lower, frequency, Delta) of the best, or None."""
+    high = sorted((iv for iv in coverage.intervals if np.isfinite(iv.omega)
+                   and iv.beta > peak_u * (1 + 2 * _COVER_RTOL)), key=lambda iv: -iv.beta)[:n]
+    if not high:
+        return None
+    ws = np.array([iv.omega for iv in high])
+    res = mussv(resp(ws), blk)
+    k = int(np.argmax(res.lower))
+    return float(res.lower[k]), float(ws[k]), res.delta[k]
+
+
+def check_certificate(result, system):
+    """Re-verify a robstab result's frequency-interval certificate against the uncertain system,
+    without optimisation (a matrix inequality and a few norms per interval).  Returns a
+    CoverageCheck: truthy iff the system is nominally stable, every interval's D-G scalings prove
+    its bound on its interval, the intervals cover [0, inf] and the result's margin (lower) is
+    no larger than what they prove.  .upper is the proved peak of mu, .problems says what failed."""
+    cov = getattr(result, "coverage", None)
+    if cov is None:
+        return CoverageCheck(False, float("inf"), 0, [f"the result carries no interval certificate "
+                                                     f"(guarantee: {getattr(result, 'guarantee', 'none')})"])
+    A, B, C, D, blk, names, nw, nz, dt, atoms = _lft_matrices(system)
+    if dt or not _stable(A, dt):
+        return CoverageCheck(False, float("inf"), len(cov.intervals),
+                             ["the system is not a nominally stable continuous-time system"])
+    chk = check_coverage(LFTData(A, B[:, :nw], C[:nz], D[:nz, :nw]), blk, cov)
+    claimed = getattr(result, "lower", None)
+    if chk.ok and claimed is not None and claimed > 1 / chk.upper * (1 + 1e-12):
+        return CoverageCheck(False, chk.upper, chk.n_intervals,
+                             [f"the result claims margin {claimed:.6g} but the intervals prove {1 / chk.upper:.6g}"])
+    return chk
 
 
 def _verify_destabilising(sys, values, dt, tol):

@@ -23,6 +23,7 @@ class SweepResult:
     lower_frequency: float  # where the lower bound peaks
     delta: object  # perturbation achieving peak_lower
     results: list = field(repr=False, default_factory=list)
+    certificates: list = field(repr=False, default_factory=list)  # (w, bound, (D_l, D_r, G)) per frequency
 
 
 def frequency_response(sys, omega):
@@ -84,6 +85,7 @@ def mu_sweep(sys, blk, omega=None, *, refine_rounds=10, n_peaks=3, lower="peaks"
     response = (lambda ws: frequency_response(sys, ws)) if is_lti else sys
 
     polished = set()  # frequencies bounded with the full iteration count
+    certs = {}  # frequency -> (bound, (D_l, D_r, G)) certifying it (solvers with scalings only)
 
     def evaluate(ws, with_lower, full=not screening):
         ws = np.array([w for w in ws if w not in store or (with_lower and np.isnan(store[w][1]))
@@ -96,6 +98,9 @@ def mu_sweep(sys, blk, omega=None, *, refine_rounds=10, n_peaks=3, lower="peaks"
             delta = res.delta[i] if with_lower or w not in store else store[w][2]
             up = res.upper[i] if w not in store else min(store[w][0], res.upper[i])
             store[w] = (max(up, lo) if np.isfinite(lo) else up, lo, delta)  # bounds never cross
+            sc = getattr(res, "scalings", None)
+            if sc is not None and (w not in certs or res.upper[i] <= certs[w][0]):
+                certs[w] = (float(res.upper[i]), (sc.D_l[i], sc.D_r[i], sc.G[i]))
             if full:
                 polished.add(w)
 
@@ -143,7 +148,7 @@ def mu_sweep(sys, blk, omega=None, *, refine_rounds=10, n_peaks=3, lower="peaks"
     ku = int(np.argmax(ub))
     kl = int(np.nanargmax(lb)) if np.any(np.isfinite(lb)) else ku
     return SweepResult(ws, ub, lb, float(ub[ku]), float(np.nan_to_num(lb[kl])), float(ws[ku]), float(ws[kl]),
-                       store[ws[kl]][2])
+                       store[ws[kl]][2], certificates=[(w, *certs[w]) for w in ws if w in certs])
 
 
 def _local_maxima(y):

@@ -1,0 +1,371 @@
+"""Frequency coverage: an upper bound on mu valid on the whole axis [0, inf], not on grid points.
+
+With M(s) = C (sI - A)^-1 B + D and D-G scalings (D_l, D_r, G) proving mu(M(jw0)) <= u (the LMI
+of check_upper_bound), the same scalings prove mu(M(jw)) < beta (any beta > u) on an interval
+around w0.  With D_l = T_l^2, D_r = T_r^2 the LMI at level beta reads lambda_max(H(Mh)) < 1,
+
+    H(X) = X^H X + j (Ghat X - X^H Ghat^H),  Mh = T_l M T_r^-1 / beta,  Ghat = T_r^-1 G T_l^-1 / beta.
+
+Along the interval, w = w0 + t, Mh(t) = Mh + t Mh1 + t^2 E(t) with Mh1 the exact derivative
+(-j C R0^2 B, R0 = (jw0 I - A)^-1) and a remainder bounded mode by mode in modal coordinates,
+||E(t)|| <= sum_i ||T_l c_i|| ||b_i T_r^-1|| |r_i|^3 / (1 - |t| |r_i|), r_i = 1 / (jw0 - lambda_i)
+(one norm-product term on a balanced realisation when A's eigenvectors are ill-conditioned).
+lambda_max(H0 + t K1) is convex in t, so its largest value on |t| <= h is at t = +-h; the rest
+of H(Mh(t)) is bounded by norms (_Expansion.bound).  The largest h with bound(h) < 1 is the
+interval's radius.  The infinite end is the same expansion in theta = 1/w around theta = 0
+(M = D - j theta C B - theta^2 C A (I + j theta A)^-1 B), covering [1/h, inf].
+
+``cover`` places points in the gaps until the intervals overlap (one mussv upper bound per
+point, batched per round; a radius costs ~40 eigenvalue problems of M's size).  Optimal
+real-parameter scalings are fragile (G grows without bound where mu is small), so new points use
+mussv stopped as soon as it certifies the level.  A point whose bound exceeds the level (a peak
+the grid missed) raises the level.  Where a real-parameter peak is a discontinuity (mu jumps at
+one frequency) the intervals shrink towards it; that gap is closed with complex-structure
+scalings (G = 0, continuous in w) at a level raised until their interval spans it, so the bound
+includes that peak.  ``check_coverage`` re-checks bound(h) < 1 at every stored radius from the
+system and the stored scalings (no optimisation) and that the intervals cover [0, inf].
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+
+from .structure import BlockStructure, MuInputError
+
+_MARGIN = 1e-9  # eigenvalue margin below 1 kept for rounding (the LMI is scaled to O(1))
+_SHRINK = 1 - 1e-6  # stored radii: this much below the computed ones, so that a re-check never falls short
+
+
+@dataclass
+class Interval:
+    """mu(M(jw)) < beta for |w - omega| <= radius (omega = inf: for w >= 1/radius_theta)."""
+
+    omega: float  # centre [rad/s]; inf for the tail
+    radius: float  # half-width [rad/s]; for the tail: theta radius (covers w >= 1/radius)
+    beta: float  # the bound proved on the interval
+    D_l: np.ndarray = field(repr=False, default=None)
+    D_r: np.ndarray = field(repr=False, default=None)
+    G: np.ndarray = field(repr=False, default=None)
+
+    @property
+    def lo(self):
+        return 1 / self.radius if np.isinf(self.omega) else max(self.omega - self.radius, 0.0)
+
+    @property
+    def hi(self):
+        return np.inf if np.isinf(self.omega) else self.omega + self.radius
+
+
+@dataclass
+class Coverage:
+    """The proof that mu <= upper on [0, inf]: intervals sorted by frequency, each with scalings."""
+
+    upper: float
+    intervals: list
+    guarantee: str = "whole frequency axis"
+    n_evaluations: int = 0  # mussv calls made for the coverage
+
+
+class LFTData:
+    """M(s) = C (sI - A)^-1 B + D, in modal coordinates when A's eigenvectors are well
+    conditioned (M = sum_i c_i b_i / (s - lambda_i) + D: the resolvent is diagonal, its norm is
+    1 / distance to the spectrum and the remainder bound is a sum over modes), else on a
+    balanced realisation (one block, norm bounds).  A state similarity leaves M unchanged."""
+
+    def __init__(self, A, B, C, D):
+        A, B, C, D = (np.atleast_2d(np.asarray(m)) for m in (A, B, C, D))
+        self.D = D
+        self.n = A.shape[0] if A.size else 0
+        self.modal = False
+        if not self.n:
+            return
+        A, (s, _) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
+        B, C = B / s[:, None], C * s[None, :]
+        self.A, self.B, self.C = A, B, C
+        self.norm_A = np.linalg.norm(A, 2)
+        lam, V = np.linalg.eig(A)
+        if np.linalg.cond(V) < 1e6:
+            self.modal = True
+            self.lam, self.CV, self.VB = lam, C @ V, np.linalg.solve(V, B)
+
+    def response(self, w):
+        """(M(jw), R0): R0 the resolvent (jw I - A)^-1 (its diagonal in modal coordinates);
+        at w = inf (D, None)."""
+        if self.n == 0 or np.isinf(w):
+            return self.D.astype(complex), None
+        if self.modal:
+            r = 1.0 / (1j * w - self.lam)
+            return (self.CV * r[None, :]) @ self.VB + self.D, r
+        R0 = np.linalg.inv(1j * w * np.eye(self.n) - self.A)
+        return self.C @ R0 @ self.B + self.D, R0
+
+    def responses(self, ws):
+        return np.array([self.response(w)[0] for w in ws])
+
+    def derivative(self, w, R0):
+        """dM/dw at w (w = inf: dF/dtheta at theta = 1/w = 0, F(theta) = M(j / theta))."""
+        if np.isinf(w):
+            return -1j * ((self.CV @ self.VB) if self.modal else self.C @ self.B)
+        if self.modal:
+            return -1j * (self.CV * (R0 * R0)[None, :]) @ self.VB
+        return -1j * self.C @ R0 @ R0 @ self.B
+
+    def remainder(self, w, R0, Tl, Tri):
+        """(a, rho) with ||Tl (M(w + t) - M(w) - t M'(w)) Tri|| <= t^2 sum_g a_g / (1 - |t| rho_g)."""
+        if self.modal:
+            cn = np.linalg.norm(Tl @ self.CV, axis=0) * np.linalg.norm(self.VB @ Tri, axis=1)
+            if np.isinf(w):  # C A (I + j theta A)^-1 B = sum c_i b_i lambda_i / (1 + j theta lambda_i)
+                return cn * np.abs(self.lam), np.abs(self.lam)
+            return cn * np.abs(R0) ** 3, np.abs(R0)
+        TC, BT = Tl @ self.C, self.B @ Tri
+        if np.isinf(w):
+            return np.array([np.linalg.norm(TC @ self.A, 2) * np.linalg.norm(BT, 2)]), np.array([self.norm_A])
+        return (np.array([np.linalg.norm(TC @ R0 @ R0, 2) * np.linalg.norm(R0 @ BT, 2)]),
+                np.array([np.linalg.norm(R0, 2)]))
+
+
+def _sqrt_pair(D):
+    """(D^1/2, D^-1/2) of a Hermitian positive definite D."""
+    lam, V = np.linalg.eigh(0.5 * (D + D.conj().T))
+    if lam[0] <= 0:
+        return None, None
+    r = np.sqrt(lam)
+    return (V * r) @ V.conj().T, (V / r) @ V.conj().T
+
+
+class _Expansion:
+    """The scaled LMI along an interval, to second order with a proved remainder.
+
+    With t = w' - w0 (or theta = 1/w' around 0 at the infinite end), the scaled matrix is
+    X(t) = Mh + t Mh1 + t^2 E(t) with Mh1 the exact derivative and ||E(t)|| <= sum a_g / (1 - |t| rho_g)
+    (LFTData.remainder),
+    and H(X) = H0 + t K1 + t^2 (...).  lambda_max(H0 + t K1) is convex in t, so on |t| <= h its
+    largest value is at t = +-h; the rest is bounded by norms:
+        bound(h) = max_+- lambda_max(H0 +- h K1) + h^2 ||Mh1||^2
+                   + 2 h^2 e (||Mh|| + h ||Mh1|| + ||Ghat||) + h^4 e^2,   e = sum a_g / (1 - h rho_g),
+    an upper bound on lambda_max(H(X(t))) for all |t| <= h, non-decreasing in h."""
+
+    def __init__(self, data, w, beta, Dl, Dr, G):
+        Tl, Tli = _sqrt_pair(np.asarray(Dl, complex))
+        _, Tri = _sqrt_pair(np.asarray(Dr, complex))
+        self.ok = Tl is not None and Tri is not None and beta > 0
+        if not self.ok:
+            return
+        M, R0 = data.response(w)
+        Tl = Tl / beta  # the LMI of M / beta at level 1 (G / beta)
+        Gh = Tri @ np.asarray(G, complex) @ Tli / beta
+        Mh = Tl @ M @ Tri
+        self.H0 = self._herm(Mh, Gh, Mh, Gh)
+        if data.n == 0:
+            self.const = True
+            return
+        self.const = False
+        Mh1 = Tl @ data.derivative(w, R0) @ Tri
+        self.a, self.rhos = data.remainder(w, R0, Tl, Tri)
+        self.rho = float(self.rhos.max())
+        # K1 = Mh^H Mh1 + Mh1^H Mh + j (Gh Mh1 - Mh1^H Gh^H)
+        GM1 = Gh @ Mh1
+        K1 = Mh.conj().T @ Mh1 + Mh1.conj().T @ Mh + 1j * (GM1 - GM1.conj().T)
+        self.K1 = 0.5 * (K1 + K1.conj().T)
+        self.n0, self.n1, self.ng = np.linalg.norm(Mh, 2), np.linalg.norm(Mh1, 2), np.linalg.norm(Gh, 2)
+
+    @staticmethod
+    def _herm(X, Gh, *_):
+        GX = Gh @ X
+        H = X.conj().T @ X + 1j * (GX - GX.conj().T)
+        return 0.5 * (H + H.conj().T)
+
+    def bound(self, h):
+        lmax = lambda H: float(np.linalg.eigvalsh(H)[-1])
+        if self.const or h == 0:
+            return lmax(self.H0)
+        if not h * self.rho < 1:
+            return np.inf
+        e = float(np.sum(self.a / (1 - h * self.rhos)))
+        lin = max(lmax(self.H0 + h * self.K1), lmax(self.H0 - h * self.K1))
+        return lin + h * h * (self.n1**2 + 2 * e * (self.n0 + h * self.n1 + self.ng)) + h**4 * e * e
+
+
+_LEVEL = 1.0 - _MARGIN  # what bound(h) must stay below
+
+
+def proves(data, w, beta, Dl, Dr, G, h):
+    """True if the scalings prove mu(M(jw')) < beta for |w' - w| <= h (theta <= h at w = inf)."""
+    ex = _Expansion(data, w, beta, Dl, Dr, G)
+    return bool(ex.ok and ex.bound(h) <= _LEVEL)
+
+
+def radius(data, w, beta, Dl, Dr, G, iters=40):
+    """Largest h (to a few %) with proves(...) true; 0 if the scalings fail at w itself, inf for
+    a static M.  Bisection in log h (bound is non-decreasing in h)."""
+    ex = _Expansion(data, w, beta, Dl, Dr, G)
+    if not ex.ok or not ex.bound(0.0) <= _LEVEL:
+        return 0.0
+    if ex.const:
+        return np.inf
+    hi = 1.0 / ex.rho if ex.rho > 0 else 1e12 * (1 + abs(w) if np.isfinite(w) else 1)
+    lo = hi * 1e-12
+    if ex.bound(lo) > _LEVEL:
+        return 0.0
+    for _ in range(iters):
+        mid = np.sqrt(lo * hi)
+        if ex.bound(mid) <= _LEVEL:
+            lo = mid
+        else:
+            hi = mid
+        if hi <= lo * 1.02:
+            break
+    return float(lo)
+
+
+def _complex_blk(blk):
+    """The structure with every real block made complex (its D-G scalings have G = 0)."""
+    b = np.array(blk, int).reshape(-1, 2)
+    b[(b[:, 1] == 0), 0] = np.abs(b[(b[:, 1] == 0), 0])
+    return b
+
+
+def cover(data, blk, beta, points=(), *, rtol=2e-3, max_points=4000, solver_kw=None):
+    """Intervals proving mu(M(jw)) < level on [0, inf], level = beta wherever the bound allows.
+
+    points: (w, u_w, (D_l, D_r, G)) with scalings certifying mu(M(jw)) <= u_w, e.g. a sweep's
+    (re-used for free).  New points go into the gaps, batched per round.  A new point whose
+    bound u exceeds beta (a peak the grid missed) raises beta to u (1 + rtol) and every
+    interval is re-sized at the new level (scalings proving mu <= u prove any level above it).
+    Returns a Coverage whose upper is the largest level."""
+    from .bounds import mussv
+
+    kw = dict(solver_kw or {})
+    n_eval = [0]
+
+    def certify(ws, b, complex_structure=False):
+        """[(w, u, (D_l, D_r, G))] at new frequencies, from mussv stopped once below
+        b / (1 + rtol / 2): optimal real-parameter scalings are fragile (G grows without bound
+        where mu is small: their interval is up to ~100x narrower than the first certifying ones)."""
+        if len(ws) == 0:
+            return []
+        n_eval[0] += len(ws)
+        res = mussv(data.responses(ws), _complex_blk(blk) if complex_structure else blk, lower=False,
+                    target=b / (1 + rtol / 2), **kw)
+        sc = res.scalings
+        return [(float(w), float(res.upper[k]), (sc.D_l[k], sc.D_r[k], sc.G[k])) for k, w in enumerate(ws)]
+
+    pts = list(points) + certify([np.inf], beta)
+    if not any(w == 0 for w, _, _ in pts):
+        pts += certify([0.0], beta)
+    beta = max([beta] + [u * (1 + rtol) for _, u, _ in pts])
+    cache, closed = {}, []
+
+    def intervals(b):
+        out = []
+        for i, (w, u, sc) in enumerate(pts):
+            if (i, b) not in cache:
+                level = max(b, u * (1 + rtol))
+                cache[(i, b)] = Interval(w, radius(data, w, level, *sc) * _SHRINK, level, *sc)
+            out.append(cache[(i, b)])
+        return out
+
+    for _ in range(200):
+        ivs = [iv for iv in intervals(beta) if iv.radius > 0]
+        tail = [iv for iv in ivs if np.isinf(iv.omega)]
+        finite = [iv for iv in ivs if not np.isinf(iv.omega)] + closed
+        gaps = _gaps(finite, tail[0].lo if tail else np.inf)
+        if not gaps and tail:
+            finite.sort(key=lambda iv: iv.omega)
+            return Coverage(max(iv.beta for iv in finite + tail), finite + tail, n_evaluations=n_eval[0])
+        if len(pts) > max_points:
+            raise MuInputError(f"frequency coverage needs more than {max_points} points")
+        if not tail:  # the infinite end is not proved at this level: raise it
+            beta *= 1.25
+            continue
+        normal = [(a, b) for a, b in gaps if b - a > _MIN_REL_WIDTH * max(b, 1e-12)]
+        mids = [np.sqrt(a * b) if a > 0 and b > 4 * a else 0.5 * (a + b) for a, b in normal]
+        new = certify(mids, beta)
+        pts += new
+        beta = max([beta] + [u * (1 + rtol) for _, u, _ in new])
+        for a, b in gaps:
+            if (a, b) not in normal:
+                closed.append(_close_narrow(data, a, b, certify, beta))
+    raise MuInputError("frequency coverage did not converge in 200 rounds")
+
+
+def _gaps(ivs, end):
+    """Uncovered pieces of [0, end] given intervals."""
+    out, reach = [], 0.0
+    for iv in sorted(ivs, key=lambda iv: iv.lo):
+        if iv.radius <= 0:
+            continue
+        if iv.lo > reach:
+            out.append((reach, iv.lo))
+        reach = max(reach, iv.hi)
+        if reach >= end:
+            break
+    if reach < end:
+        out.append((reach, end))
+    return out
+
+
+_MIN_REL_WIDTH = 1e-7  # a gap this narrow (relative to its frequency) is closed at a raised level
+
+
+def _close_narrow(data, a, b, certify, beta, factor=1.002, steps=4000):
+    """A gap that the real-structure intervals only approach (a discontinuous real-mu peak):
+    one complex-structure certificate (G = 0, continuous in w) at its midpoint, its level
+    raised until its interval spans the gap (the scalings stay valid at any higher level)."""
+    w = 0.5 * (a + b)
+    _, u, (Dl, Dr, G) = certify([w], beta, complex_structure=True)[0]
+    iv = Interval(w, 0.0, max(beta, u * (1 + 1e-3)), Dl, Dr, G)
+    level, need = iv.beta, (0.5 * (b - a) * 1.001 + 1e-15 * w) / _SHRINK  # (a little over: no sliver left)
+    for _ in range(steps):
+        if proves(data, w, level, iv.D_l, iv.D_r, iv.G, need):
+            return Interval(w, need * _SHRINK, level, iv.D_l, iv.D_r, iv.G)
+        level *= factor
+    raise MuInputError(f"could not close the frequency gap [{a:.6g}, {b:.6g}] rad/s")
+
+
+@dataclass
+class CoverageCheck:
+    """Outcome of check_coverage; truthy when every interval and the coverage check out."""
+
+    ok: bool
+    upper: float  # the bound the certificate proves (largest level), inf if not ok
+    n_intervals: int
+    problems: list
+
+    def __bool__(self):
+        return self.ok
+
+
+def check_coverage(data, blk, coverage):
+    """Re-verify a Coverage without optimisation: each interval's scalings have the structure of
+    blk, their radius recomputed from the system is at least the stored one, and the intervals
+    cover [0, inf]."""
+    from .upper import _structure_ok
+
+    st = BlockStructure(blk)
+    problems, checked = [], []
+    for iv in coverage.intervals:
+        Dl, Dr, G = (np.asarray(a, complex) for a in (iv.D_l, iv.D_r, iv.G))
+        if Dl.shape != (st.rows,) * 2 or Dr.shape != (st.cols,) * 2 or G.shape != (st.cols, st.rows):
+            problems.append(f"interval at {iv.omega:g} rad/s: scalings do not match the block structure")
+            continue
+        scale = max(np.abs(Dl).max(), np.abs(Dr).max(), 1e-300)
+        if not _structure_ok(st, Dl, Dr, G, 1e-9 * scale):
+            problems.append(f"interval at {iv.omega:g} rad/s: D or G breaks the block structure")
+            continue
+        if not (iv.radius > 0 and proves(data, iv.omega, iv.beta, Dl, Dr, G, iv.radius)):
+            problems.append(f"interval at {iv.omega:g} rad/s: its scalings do not prove {iv.beta:.6g} "
+                            f"on radius {iv.radius:.6g}")
+            continue
+        checked.append(iv)
+    tail = [iv for iv in checked if np.isinf(iv.omega)]
+    if not tail:
+        problems.append("no interval covers the infinite-frequency end")
+    else:
+        for a, b in _gaps([iv for iv in checked if not np.isinf(iv.omega)], max(iv.lo for iv in tail)):
+            problems.append(f"frequencies [{a:.6g}, {b:.6g}] rad/s are not covered")
+    ok = not problems
+    upper = max((iv.beta for iv in checked), default=np.inf) if ok else np.inf
+    return CoverageCheck(ok, float(upper), len(coverage.intervals), problems)
