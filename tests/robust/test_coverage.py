@@ -36,8 +36,10 @@ def test_one_parameter_loop_crossing_between_grid_points():
     res = robstab(sys)
     assert res.guarantee == "whole frequency axis"
     assert truth / 1.01 <= res.lower <= truth
-    assert res.upper >= truth  # and the lower bound on mu stays a verified one
-    assert res.verified
+    # the joint (frequency, parameter) search finds the crossing itself: g = 8 at w = sqrt 3
+    assert res.upper == pytest.approx(truth, rel=1e-6)
+    assert res.critical_frequency == pytest.approx(np.sqrt(3), rel=1e-6)
+    assert res.destabilizing["g"] == pytest.approx(8.0, rel=1e-6) and res.verified
     chk = check_certificate(res, sys)
     assert chk and chk.upper == pytest.approx(1 / res.lower, rel=1e-12)
 

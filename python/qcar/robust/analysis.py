@@ -269,7 +269,55 @@ def _missed_peaks(coverage, resp, blk, peak_u, n=8):
     ws = np.array([iv.omega for iv in high])
     res = mussv(resp(ws), blk)
     k = int(np.argmax(res.lower))
-    return float(res.lower[k]), float(ws[k]), res.delta[k]
+    best = (float(res.lower[k]), float(ws[k]), res.delta[k])
+    for iv in high:  # a discontinuous real peak sits at one frequency: search it jointly
+        cand = _joint_real_search(resp, blk, iv.omega, iv.radius)
+        if cand is not None and cand[0] > best[0]:
+            best = cand
+    return best
+
+
+def _joint_real_search(resp, blk, w0, span, max_params=6):
+    """For purely real structures with few parameters: the smallest real Delta = diag(d_i I)
+    with det(I - M(jw) Delta) = 0 for w within span of w0, by SLSQP over (w, d, t) minimising
+    t = max |d_i| (the crossing of a real-parameter peak is a single frequency, which no grid
+    hits).  Started from the complex-structure perturbation at w0 (its real part).  Returns a
+    verified (lower, w, Delta) or None."""
+    from scipy import optimize
+
+    from .mu import verify_delta
+    from .mu.intervals import _complex_blk
+
+    st = BlockStructure(blk)
+    if not all(b.kind == "real" for b in st.blocks) or len(st.blocks) > max_params or not span > 0:
+        return None
+    k = len(st.blocks)
+    delta = lambda d: np.diag(np.concatenate([np.full(b.size, di) for b, di in zip(st.blocks, d)]))
+    M0 = resp([w0])[0]
+    c = mussv(M0, _complex_blk(blk), restarts=0)
+    if not c.lower > 0:
+        return None
+    d0 = np.array([np.real(c.delta[ic[0], ir[0]]) for ic, ir in zip(st.mcols, st.mrows)])
+    x0 = np.concatenate([[w0], d0, [np.abs(d0).max()]])
+    span = max(span, 1e-9 * max(w0, 1.0))
+
+    def det(x):
+        v = np.linalg.det(np.eye(st.rows) - resp([x[0]])[0] @ delta(x[1 : 1 + k]))
+        return np.array([v.real, v.imag])
+
+    cons = [{"type": "eq", "fun": det},
+            {"type": "ineq", "fun": lambda x: np.concatenate([x[-1] - x[1 : 1 + k], x[-1] + x[1 : 1 + k]])}]
+    bounds = [(max(w0 - span, 0.0), w0 + span)] + [(None, None)] * k + [(0.0, None)]
+    try:
+        res = optimize.minimize(lambda x: x[-1], x0, method="SLSQP", bounds=bounds, constraints=cons,
+                                options={"maxiter": 200, "ftol": 1e-14})
+    except (ValueError, np.linalg.LinAlgError):
+        return None
+    w, D = float(res.x[0]), delta(res.x[1 : 1 + k])
+    M = resp([w])[0]
+    if not np.any(D) or not verify_delta(M, D):
+        return None
+    return 1.0 / np.linalg.norm(D, 2), w, D
 
 
 def check_certificate(result, system):

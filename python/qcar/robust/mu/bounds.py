@@ -128,7 +128,9 @@ def _mussv_one(M, Mp, st, logd, x_prev, lower, restarts, refine, maxiter, rng, t
     rng_power = rng if rng_power is None else rng_power
     if not np.any(Mp):
         return 0.0, 0.0, np.zeros((st.cols, st.rows), complex), _unit_scalings(st), None
-    upper, beta, s, x, prob, T0i, (Dl, Dr, G) = _upper_in_frame(M, Mp, st, logd, x_prev, maxiter, target)
+    # (maxiter 0, a screening value: the Osborne frame, the full one costs more than it gains)
+    upper, beta, s, x, prob, T0i, (Dl, Dr, G) = _upper_in_frame(M, Mp, st, logd, x_prev, maxiter, target,
+                                                                full=maxiter > 0)
     lb, D = 0.0, np.zeros((st.cols, st.rows), complex)
     if lower:
         lb, D = _lower_bound(Mp / s, st, T0i @ prob.unpack(x)[1] @ np.linalg.eigh(prob.hermitian(x)[0])[1][:, -1],

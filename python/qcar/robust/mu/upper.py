@@ -279,7 +279,7 @@ def _upper_one(Mp, st, x0, maxiter, taus=None, target=None):
     prob = _Upper(Mp, st)
     prob.stop_below = 0.0 if target is None else target**2
     best_x, best = x0, prob.value(x0)
-    if best < prob.stop_below:
+    if best < prob.stop_below or maxiter == 0:  # (maxiter 0: the frame's bound, a screening value)
         return float(np.sqrt(max(best, 0.0))), best_x, prob
     x = x0
     scale = max(best, 1e-300)
