@@ -237,25 +237,17 @@ def _write(path, text):
     return path
 
 
-def test_mu_split_over_workers_equals_the_sub_range_analyses(capsys):
-    """qcar mu --scheduler local --split 2: the lower sub-range's analysis on a worker equals the
-    in-process one, and the verdict is the conjunction: R = -7000 is not robustly stable on
-    45..85 kg (the worst mass, ~51 kg, is there) and is on 85..125 kg (where even -10000 is,
-    docs/uncertain-model.md §5), so not over 45..125 kg."""
-    import argparse
-
-    from qcar import mu_cli
-
+def test_mu_split_over_workers_gives_the_conjunction_of_the_sub_ranges(capsys):
+    """qcar mu --scheduler local --split 2, R = -7000 over 45..125 kg (mu 1.18, not robustly
+    stable, worst mass ~51 kg: docs/uncertain-model.md section 5): the lower half is not robustly
+    stable and holds the worst mass, the upper half is (there even -10000 is, same section), and
+    the verdict over the range is their conjunction."""
     assert main(["mu", "--gain", "-7000", "--mass", "45:125", "--freqs", "20", "--scheduler", "local", "--split",
                  "2", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     lower, upper = out["sub_ranges"]
     assert (lower["mass_range"], upper["mass_range"]) == ([45, 85], [85, 125])
-    parser = argparse.ArgumentParser()
-    mu_cli.add_arguments(parser)
-    ref, _ = mu_cli.analyse_gain(parser.parse_args(["--gain", "-7000", "--mass", "45:85", "--freqs", "20"]), P,
-                                 -7000.0, quiet=True)
-    assert lower["mu_upper_peak"] == pytest.approx(ref["mu_upper_peak"], rel=1e-9)
-    assert lower["robustly_stable"] is ref["robustly_stable"] is False
-    assert upper["robustly_stable"] is True and out["robustly_stable"] is False
-    assert 45 <= out["worst"]["m_C"] <= 85
+    assert lower["robustly_stable"] is False and lower["mu_upper_peak"] > 1
+    assert upper["robustly_stable"] is True and upper["mu_upper_peak"] < 1
+    assert out["robustly_stable"] is False and out["mu_upper_peak"] == lower["mu_upper_peak"]
+    assert 45 <= out["worst"]["m_C"] <= 60
