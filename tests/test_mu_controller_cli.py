@@ -1,7 +1,6 @@
 """qcar mu --controller: any controller analysed on the sampled-data loop."""
 import json
 
-
 from qcar.cli import main
 
 
