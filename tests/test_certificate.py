@@ -2,7 +2,10 @@
 signed by a trusted key that covers the run exactly and whose proof re-verifies. Every refusal is
 exit 2, one line naming the reason, and no log directory."""
 import copy
+import csv
+import hashlib
 import json
+import math
 import os
 import threading
 
@@ -27,6 +30,28 @@ def cert_path(keys):
     code = main(["certify", "--controller", "velocity:-3000", "--freqs", "20", "--key",
                  str(keys / "lab.key"), "--out", str(path)])
     assert code == 0
+    return path
+
+
+SS = "rig/controllers/example_ss.toml"
+
+
+@pytest.fixture(scope="module")
+def ss_cert(keys):
+    """One certificate of the example state-space controller for the module (the gate's
+    re-verification re-runs its analysis once per process)."""
+    path = keys / "ss-cert.json"
+    assert main(["certify", "--controller", SS, "--freqs", "20", "--key", str(keys / "lab.key"),
+                 "--out", str(path)]) == 0
+    return path
+
+
+def ss_file(tmp_path, name, old, new):
+    """A copy of the example controller with the text ``old`` replaced by ``new``."""
+    text = open(SS).read()
+    assert old in text
+    path = tmp_path / name
+    path.write_text(text.replace(old, new))
     return path
 
 
@@ -227,6 +252,15 @@ def test_certify_bad_input(keys, tmp_path, capsys):
     out = ["--out", str(tmp_path / "x.json")]
     assert main(["certify", "--controller", "passive", *key, *out]) == 2
     assert "the passive rig needs no certificate" in capsys.readouterr().err
+    assert main(["certify", "--controller", str(tmp_path / "none.toml"), *key, *out]) == 2
+    err = capsys.readouterr().err
+    assert "none.toml: cannot be loaded" in err and len(err.strip().splitlines()) == 1
+    bad = ss_file(tmp_path, "bad.toml", "A = [[0.7304026910486456]]", 'A = [["x"]]')
+    assert main(["certify", "--controller", str(bad), *key, *out]) == 2
+    assert "bad.toml: cannot be loaded" in capsys.readouterr().err
+    slow = ss_file(tmp_path, "slow.toml", "Ts = 0.001", "Ts = 0.002")
+    assert main(["certify", "--controller", str(slow), *key, *out]) == 2
+    assert "Ts = 0.002 s differs from --Ts 0.001 s" in capsys.readouterr().err
     assert main(["certify", "--controller", "velocity:-3000", "--mass", "125:45", *key, *out]) == 2
     assert "reversed" in capsys.readouterr().err
     assert main(["certify", "--controller", "velocity:-3000", "--key", str(keys / "lab.pub"),
@@ -235,3 +269,141 @@ def test_certify_bad_input(keys, tmp_path, capsys):
     assert not (tmp_path / "x.json").exists()
     with pytest.raises(certificate.CertificateError, match="no such file"):
         certificate.load(tmp_path / "missing.json")
+
+
+# ------------------------------------------------------------ state-space controllers (issue 10)
+
+def test_a_state_space_certificate_binds_the_controller_as_it_runs(ss_cert):
+    c = json.loads(ss_cert.read_text())["claims"]
+    # What is hashed, written out independently: the controller as the runtime gets it, B and D
+    # on all three sensor channels, y_trim defaulted to 0 (it uses z_C_dot only), Ts, the inputs.
+    a = 0.7304026910486456
+    canon = {"A": [[a]], "B": [[0.0, 0.0, 0.2695973089513544]], "C": [[-3000.0]],
+             "D": [[0.0, 0.0, 0.0]], "Ts": 0.001, "inputs": ["z_C_ddot", "phi", "z_C_dot"],
+             "y_trim": [0.0, 0.0, 0.0]}
+    digest = hashlib.sha256(json.dumps(canon, sort_keys=True, separators=(",", ":")).encode())
+    assert c["controller"] == {"kind": "statespace", "sha256": digest.hexdigest(), "spec": SS}
+    # the sampled-data loop, no Padé loop delay, the grid up to just below Nyquist (pi/Ts)
+    assert c["loop"] == {"Ts": 1e-3, "model": "qcar.uncertainty.discrete_closed_loop",
+                         "hold": "zoh", "compute_delay_samples": 1, "pade_loop_delay": False,
+                         "physical_delay_pade_order": 1}
+    assert c["analysis"] == {"freqs": 20, "omega_range": [1.0, 0.999 * math.pi / 1e-3]}
+    assert c["uncertainty"]["mass_range"] == [45.0, 125.0]
+    assert c["result"]["robustly_stable"] is True and 0 < c["result"]["mu_upper_peak"] < 1
+
+
+def test_the_state_space_claims_are_what_qcar_mu_reports(ss_cert, capsys):
+    """certify's analysis set-up (uncertainty, LFR, grid, Ts) is qcar mu --controller's."""
+    c = json.loads(ss_cert.read_text())["claims"]
+    capsys.readouterr()
+    assert main(["mu", "--controller", SS, "--freqs", "20", "--json"]) == 0
+    o = json.loads(capsys.readouterr().out)
+    assert o["loop"].startswith("sampled-data") and o["Ts"] == c["loop"]["Ts"]
+    assert o["mu_upper_peak"] == pytest.approx(c["result"]["mu_upper_peak"], rel=1e-9)
+    assert o["mu_lower_peak"] == pytest.approx(c["result"]["mu_lower_peak"], rel=1e-9)
+
+
+def test_a_certified_state_space_controller_runs_gated_and_a_reformatted_file_is_the_same(
+        ss_cert, keys, tmp_path):
+    # The same controller written differently: no comments, all three inputs listed with zero
+    # columns, y_trim given as its default, another description: what runs is identical.
+    same = tmp_path / "same.toml"
+    same.write_text('[controller]\ntype = "statespace"\ndescription = "renamed"\nTs = 1e-3\n'
+                    'inputs = ["z_C_dot", "phi", "z_C_ddot"]\ny_trim = [0, 0, 0]\n'
+                    'A = [[7.304026910486456e-1]]\nB = [[0.2695973089513544, 0, 0]]\n'
+                    'C = [[-3e3]]\nD = [[0, -0.0, 0]]\n')
+    for name, controller in (("ok", SS), ("same", str(same))):
+        code, log = hil(tmp_path / name, controller, "60", *gated(keys, ss_cert))
+        assert code == 0, name
+        summary = json.loads((log / "summary.json").read_text())
+        gate = summary["gate"]
+        claims = json.loads(ss_cert.read_text())["claims"]
+        assert any(claims["controller"]["sha256"] in line for line in gate["verified"])
+        assert any("re-verified" in line for line in gate["verified"])
+        # the drive required the announced digest and saw it; no law check for state space
+        assert summary["plant"]["gate"]["announced_digest"] == gate["announce"]
+        assert summary["plant"]["gate"]["required_digest"] == gate["announce"]
+        assert summary["ended"] == "completed" and summary["plant"]["faults"] == []
+        assert summary["plant"]["commands"]["rejected"]["law"] == 0
+        with open(log / "signals_plant.csv") as f:
+            forces = [abs(float(row["F_set"])) for row in csv.DictReader(f)]
+        assert max(forces) > 10.0               # the controller drove the actuator
+
+
+@pytest.mark.parametrize("old, new, says", [
+    # one coefficient changed by 2e-13 (relative): a different controller
+    ("C = [[-3000.0]]", "C = [[-3000.0000000005]]", "some value differs (certify it anew)"),
+    ("B = [[0.2695973089513544]]", "B = [[0.2695973089513545]]", "some value differs"),
+    # a design point it did not have: the runtime would subtract it
+    ('inputs = ["z_C_dot"]', 'inputs = ["z_C_dot"]\ny_trim = [0.001]', "some value differs"),
+])
+def test_an_edited_state_space_file_is_refused(ss_cert, keys, tmp_path, capsys, old, new, says):
+    edited = ss_file(tmp_path, "edited.toml", old, new)
+    refused(capsys, tmp_path, keys, ss_cert, says, controller=str(edited))
+
+
+def test_a_controller_sampled_at_another_rate_than_the_run_says_so(ss_cert, keys, tmp_path, capsys):
+    edited = ss_file(tmp_path, "slow.toml", "Ts = 0.001", "Ts = 0.002")
+    refused(capsys, tmp_path, keys, ss_cert, "differs from the run's --Ts 0.001 s",
+            controller=str(edited))
+
+
+@pytest.mark.parametrize("controller, cert, says", [
+    ("velocity:-3000", "ss", "certifies the state-space controller 'rig/controllers/example_ss.toml'"),
+    ("passive", "ss", "certifies the state-space controller"),
+    (SS, "velocity", "certifies controller velocity:-3000.0 exactly, not 'rig/controllers/"),
+])
+def test_a_certificate_of_the_other_kind_is_refused(ss_cert, cert_path, keys, tmp_path, capsys,
+                                                    controller, cert, says):
+    # example_ss.toml is velocity feedback -3000 behind a 50 Hz filter: close, but not certified
+    refused(capsys, tmp_path, keys, ss_cert if cert == "ss" else cert_path, says,
+            controller=controller)
+
+
+def test_a_state_space_run_outside_the_certified_masses_is_refused(ss_cert, keys, tmp_path, capsys):
+    refused(capsys, tmp_path, keys, ss_cert, "--mass 130 kg is outside", controller=SS, mass="130")
+
+
+def _velocity_claims_for_the_ss_file(c, ss_cert):
+    """A velocity certificate relabelled as the state-space one (its loop and grid kept)."""
+    c["claims"]["controller"] = json.loads(ss_cert.read_text())["claims"]["controller"]
+
+
+@pytest.mark.parametrize("edit, says", [
+    (lambda c: c["claims"]["controller"].update(sha256="AB" * 32), "64 lowercase hex digits"),
+    (lambda c: c["claims"]["controller"].update(sha256=12345), "64 lowercase hex digits"),
+    (lambda c: c["claims"]["controller"].update(sha256="ab" * 31), "64 lowercase hex digits"),
+    (lambda c: c["claims"]["controller"].update(gain=-3000.0), "must have exactly the entries"),
+    (lambda c: c["claims"]["controller"].update(kind="pid"), "'velocity' or 'statespace'"),
+    (lambda c: c["claims"].update(controller=["statespace"]), "'velocity' or 'statespace'"),
+    (lambda c: c["claims"]["controller"].update(spec="x" * 300), "at most 256 characters"),
+    (lambda c: c["claims"]["loop"].update(pade_loop_delay=0), "claims.loop.pade_loop_delay"),
+    (lambda c: c["claims"]["loop"].update(compute_delay_samples=1.0), "must be of type int"),
+    (lambda c: c["claims"]["loop"].update(delay_Ts=1.5), "must have exactly the entries"),
+    (lambda c: c["claims"]["analysis"].update(omega_range=[1.0, 3000.0]), "omega_range must be"),
+    # the loop model is a value, compared with what this runtime does
+    (lambda c: c["claims"]["loop"].update(compute_delay_samples=0), "assumes the loop model"),
+    (lambda c: c["claims"]["loop"].update(pade_loop_delay=True), "assumes the loop model"),
+])
+def test_schema_attacks_on_a_state_space_certificate(ss_cert, keys, tmp_path, capsys, edit, says):
+    refused(capsys, tmp_path, keys, forge(tmp_path, ss_cert, keys, edit, resign="lab.key"), says,
+            controller=SS)
+
+
+def test_a_velocity_certificate_relabelled_as_the_state_space_controller_is_refused(
+        ss_cert, cert_path, keys, tmp_path, capsys):
+    forged = forge(tmp_path, cert_path, keys, lambda c: _velocity_claims_for_the_ss_file(c, ss_cert),
+                   resign="lab.key")
+    refused(capsys, tmp_path, keys, forged, "claims.loop: must have exactly the entries",
+            controller=SS)
+
+
+def test_an_optimistic_state_space_claim_is_re_analysed(ss_cert, keys, tmp_path, capsys):
+    forged = forge(tmp_path, ss_cert, keys, lambda c: c["claims"]["result"].update(
+        mu_upper_peak=0.1), resign="lab.key")
+    refused(capsys, tmp_path, keys, forged, "above the claimed 0.1: the claims do not hold",
+            controller=SS)
+    # the proof of a state-space claim cannot be re-run without the controller it names
+    claims = json.loads(ss_cert.read_text())["claims"]
+    with pytest.raises(certificate.CertificateError, match="can only be re-run with the controller"):
+        certificate.verify_proof(claims, qcar.Params.testrig(), qcar.controllers.VelocityFeedback(-3000.0))

@@ -39,18 +39,3 @@ def test_bad_controller_is_a_clear_error(tmp_path, capsys):
     assert e.value.code == 2
     assert "not allowed with argument" in capsys.readouterr().err
 
-
-def test_certify_a_state_space_controller_and_the_gate_lets_it_on(tmp_path, capsys):
-    """qcar certify analyses a state-space file on the sampled-data loop; qcar hil's gate then
-    accepts it inside the certified mass range and refuses it outside."""
-    cert = tmp_path / "ss.json"
-    assert main(["certify", "--controller", "rig/controllers/example_ss.toml", "--mass", "80:90", "--freqs", "20",
-                 "--out", str(cert)]) == 0
-    o = json.loads(cert.read_text())
-    assert o["controller"] == "rig/controllers/example_ss.toml" and o["robustly_stable"] is True
-    base = ["hil", "--controller", "rig/controllers/example_ss.toml", "--certificate", str(cert),
-            "--duration", "0.2", "--quiet"]
-    assert main(base + ["--mass", "85", "--log-dir", str(tmp_path / "ok")]) == 0
-    capsys.readouterr()
-    assert main(base + ["--mass", "100", "--log-dir", str(tmp_path / "no")]) == 2
-    assert "100" in capsys.readouterr().err

@@ -5,10 +5,15 @@ assumptions -- and an Ed25519 signature over them (the ``cryptography`` package)
 
 * ``rig``: the SHA-256 of the rig's canonical parameter TOML (comments and formatting do not
   matter, every value does) and the file it came from;
-* ``controller``: the exact controller (velocity feedback: the gain as a float, compared with
-  ``==``, never after rounding);
-* ``loop``: the sample time Ts and the loop-delay model the analysis used (1.5 Ts: zero-order
-  hold and one cycle of latency, qcar.linear.loop_delay_model, Padé order 1);
+* ``controller``: the exact controller. Velocity feedback: the gain as a float, compared with
+  ``==``, never after rounding. A state-space file: the SHA-256 of the controller exactly as it
+  runs (:func:`controller_digest`: A, B, C, D, Ts, inputs, y_trim as loaded; comments and
+  formatting do not matter, every value does) and the file it came from;
+* ``loop``: the sample time Ts and the loop model the analysis used. Velocity feedback: the
+  paper's continuous loop with a 1.5 Ts delay (zero-order hold and one cycle of latency,
+  qcar.linear.loop_delay_model, Padé order 1). A state-space controller: the sampled-data loop
+  (qcar.uncertainty.discrete_closed_loop: ZOH, one sample of compute delay as z^-1, no Padé loop
+  delay, μ on the unit circle);
 * ``uncertainty``: the payload range, the spring/damper and actuator-input uncertainty, the LFR;
 * ``analysis``: the frequency grid; ``safety``: the run's watchdog, sensor-loss limit and stop
   ramp (the analysis assumes the drive stops within them);
@@ -37,13 +42,22 @@ from pathlib import Path
 
 __all__ = ["CertificateError", "FORMAT", "Policy", "RunConditions", "rig_digest", "claims_digest",
            "analyse", "certify", "sign", "save", "load", "check", "verify_proof", "keygen",
-           "load_public_key", "load_private_key", "key_id", "LOOP_DELAY"]
+           "load_public_key", "load_private_key", "key_id", "LOOP_DELAY", "SAMPLED_DATA_LOOP",
+           "controller_digest", "controller_claims"]
 
 FORMAT = "qcar-mu-certificate/2"
 MAX_CERT_BYTES = 64 * 1024          # a certificate is ~2 kB; a bigger file is refused unread
 MAX_KEY_BYTES = 16 * 1024
 LOOP_DELAY = {"model": "qcar.linear.loop_delay_model", "delay_Ts": 1.5, "pade_order": 1}
-OMEGA_RANGE = (1.0, 3000.0)         # [rad/s] the grid of qcar mu / certify
+# The loop a state-space controller is analysed on, as the runtime runs it: the set-point held
+# (ZOH) from the sample after the one it was computed from (one sample of compute delay, exact
+# z^-1). There is no Padé model of the loop delay; only the physical actuator and sensor delays
+# inside the continuous plant are Padé approximants (order ``physical_delay_pade_order``).
+SAMPLED_DATA_LOOP = {"model": "qcar.uncertainty.discrete_closed_loop", "hold": "zoh",
+                     "compute_delay_samples": 1, "pade_loop_delay": False,
+                     "physical_delay_pade_order": 1}
+LOOP_MODELS = {"velocity": LOOP_DELAY, "statespace": SAMPLED_DATA_LOOP}
+OMEGA_RANGE = (1.0, 3000.0)         # [rad/s] the grid of qcar mu / certify (velocity feedback)
 MAX_FREQS = 2000
 
 
@@ -220,44 +234,125 @@ def claims_digest(claims: dict) -> bytes:
     return hashlib.sha256(_canonical(claims)).digest()
 
 
-def analyse(p, R: float, uncertainty: dict, Ts: float, freqs: int) -> dict:
-    """The robust-stability analysis the claims describe (the one both certify and the gate
-    run): μ of F_act = R z_C_dot over the uncertainty, with the loop delay of ``Ts``."""
+def _as_controller(controller):
+    """A qcar.controllers controller (a bare number is a velocity-feedback gain, as before)."""
+    from qcar.controllers import VelocityFeedback
+
+    if isinstance(controller, (int, float)) and not isinstance(controller, bool):
+        return VelocityFeedback(float(controller))
+    return controller
+
+
+def controller_digest(ctrl) -> str:
+    """SHA-256 of a state-space controller exactly as it runs: A, B, C, D on all three sensor
+    channels (as the runtime gets them), Ts, the inputs and y_trim, every float exact (JSON's
+    shortest repr round-trips; -0.0 counts as 0.0). The file's comments, layout, description and
+    the order of its inputs do not change what runs, so they do not change the digest."""
+    import numpy as np
+
+    def exact(a):
+        return (np.asarray(a, dtype=float) + 0.0).tolist()   # + 0.0: -0.0 -> 0.0
+
+    canon = {"A": exact(ctrl.A), "B": exact(ctrl.B), "C": exact(ctrl.C), "D": exact(ctrl.D),
+             "Ts": float(ctrl.Ts) + 0.0, "inputs": list(ctrl.inputs), "y_trim": exact(ctrl.y_trim)}
+    return hashlib.sha256(_canonical(canon)).hexdigest()
+
+
+def controller_claims(controller) -> dict:
+    """claims.controller of a controller: velocity feedback by its gain, a state-space
+    controller by :func:`controller_digest`; anything else cannot be certified."""
+    from qcar.controllers import DiscreteStateSpace, VelocityFeedback
+
+    ctrl = _as_controller(controller)
+    if isinstance(ctrl, VelocityFeedback):
+        return {"kind": "velocity", "gain": float(ctrl.R), "spec": f"velocity:{float(ctrl.R)!r}"}
+    if isinstance(ctrl, DiscreteStateSpace):
+        return {"kind": "statespace", "sha256": controller_digest(ctrl), "spec": str(ctrl.spec)[:256]}
+    raise CertificateError(f"controller {getattr(ctrl, 'spec', ctrl)!r}: only velocity feedback "
+                           "(velocity:R) and state-space files can be certified (the passive rig "
+                           "needs no certificate)")
+
+
+def omega_range(kind: str, Ts: float) -> list:
+    """[lo, hi] rad/s of the analysis grid: the paper's 1..3000 for velocity feedback, 1 rad/s to
+    just below Nyquist (qcar.uncertainty.discrete_omega) for the sampled-data loop."""
+    if kind == "velocity":
+        return list(OMEGA_RANGE)
+    from qcar.uncertainty import discrete_omega
+
+    return [float(w) for w in discrete_omega(Ts, 2)]
+
+
+def analyse(p, controller, uncertainty: dict, Ts: float, freqs: int) -> dict:
+    """The robust-stability analysis the claims describe (the one both certify and the gate run)
+    over the uncertainty at sample time ``Ts``. Velocity feedback F_act = R z_C_dot: the paper's
+    continuous loop with the 1.5 Ts Padé delay (LOOP_DELAY). A state-space controller: the
+    sampled-data loop (SAMPLED_DATA_LOOP), μ on the unit circle."""
     import numpy as np
 
     from qcar import uncertainty as U
 
+    ctrl = _as_controller(controller)
+    kind = controller_claims(ctrl)["kind"]
     spec = U.UncertaintySpec(m_range=tuple(uncertainty["mass_range"]),
                              eta_c=uncertainty["param_unc"], eta_d=uncertainty["param_unc"],
                              input_unc=uncertainty["input_unc"])
-    plant = U.plant_lfr(p, spec, uncertainty["lfr"], order=uncertainty["order"])
-    omega = np.geomspace(*OMEGA_RANGE, freqs)
-    a = U.analyse(p, spec, R, plant=plant, omega=omega, Ts=Ts,
-                  pade_order=LOOP_DELAY["pade_order"])
+    if kind == "velocity":
+        omega = np.geomspace(*OMEGA_RANGE, freqs)
+        plant = U.plant_lfr(p, spec, uncertainty["lfr"], order=uncertainty["order"])
+        a = U.analyse(p, spec, ctrl.R, plant=plant, omega=omega, Ts=Ts,
+                      pade_order=LOOP_DELAY["pade_order"])
+    else:
+        omega = U.discrete_omega(Ts, freqs)
+        plant = U.controller_plant(p, spec, ctrl, uncertainty["lfr"], order=uncertainty["order"])
+        a = U.analyse_controller(p, spec, ctrl, plant=plant, omega=omega, Ts=Ts,
+                                 pade_order=SAMPLED_DATA_LOOP["physical_delay_pade_order"])
     fin = lambda v: float(v) if math.isfinite(v) else None   # noqa: E731
     return {"mu_upper_peak": fin(a.mu_upper_peak), "mu_lower_peak": fin(a.mu_lower_peak),
             "critical_frequency": fin(a.critical_frequency),
             "robustly_stable": bool(a.robustly_stable)}
 
 
-def certify(p, rig_source: str, R: float, uncertainty: dict, Ts: float, freqs: int,
+def _check_sample_time(ctrl, Ts: float, name: str) -> str | None:
+    """Why a state-space controller cannot run at ``Ts`` (None: it can)."""
+    from qcar.controllers import ControllerError, DiscreteStateSpace
+
+    if not isinstance(ctrl, DiscreteStateSpace):
+        return None
+    try:
+        ctrl.check_sample_time(Ts)
+    except ControllerError:
+        return (f"the controller's sample time Ts = {ctrl.Ts!r} s ({ctrl.spec}) differs from "
+                f"{name} {Ts!r} s")
+    return None
+
+
+def certify(p, rig_source: str, controller, uncertainty: dict, Ts: float, freqs: int,
             safety: dict, key) -> dict:
-    """Run the analysis and return the signed certificate (``key``: Ed25519 private key)."""
+    """Run the analysis of ``controller`` (qcar.controllers.VelocityFeedback or
+    DiscreteStateSpace; a bare number is a gain) and return the signed certificate (``key``:
+    Ed25519 private key)."""
     import qcar
 
+    ctrl = _as_controller(controller)
+    ctrl_claims = controller_claims(ctrl)
+    kind = ctrl_claims["kind"]
+    mismatch = _check_sample_time(ctrl, Ts, "the analysis's Ts")
+    if mismatch:
+        raise CertificateError(mismatch)
     claims = {
         "tool": f"qcar {qcar.__version__}",
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "rig": {"source": str(rig_source)[:256], "params_sha256": rig_digest(p)},
-        "controller": {"kind": "velocity", "gain": float(R), "spec": f"velocity:{R!r}"},
-        "loop": {"Ts": float(Ts), **LOOP_DELAY},
+        "controller": ctrl_claims,
+        "loop": {"Ts": float(Ts), **LOOP_MODELS[kind]},
         "uncertainty": {"mass_range": [float(m) for m in uncertainty["mass_range"]],
                         "param_unc": float(uncertainty["param_unc"]),
                         "input_unc": float(uncertainty["input_unc"]),
                         "lfr": uncertainty["lfr"], "order": int(uncertainty["order"])},
-        "analysis": {"freqs": int(freqs), "omega_range": list(OMEGA_RANGE)},
+        "analysis": {"freqs": int(freqs), "omega_range": omega_range(kind, float(Ts))},
         "safety": dict(safety),
-        "result": analyse(p, float(R), uncertainty, float(Ts), int(freqs)),
+        "result": analyse(p, ctrl, uncertainty, float(Ts), int(freqs)),
     }
     return sign(claims, key)
 
@@ -333,13 +428,14 @@ def _check_schema(cert, where: str) -> dict:
     rig = _table(c["rig"], "claims.rig", {"source", "params_sha256"})
     _text(rig["source"], "claims.rig.source")
     _text(rig["params_sha256"], "claims.rig.params_sha256", 64)
-    ctrl = _table(c["controller"], "claims.controller", {"kind", "gain", "spec"})
-    if ctrl["kind"] != "velocity":
-        raise CertificateError(f"claims.controller.kind {ctrl['kind']!r}: only 'velocity'")
-    _number(ctrl["gain"], "claims.controller.gain", -1e7, 1e7)
-    _text(ctrl["spec"], "claims.controller.spec")
-    loop = _table(c["loop"], "claims.loop", {"Ts"} | set(LOOP_DELAY))
-    _number(loop["Ts"], "claims.loop.Ts", 1e-6, 1.0)
+    kind = _check_controller_schema(c["controller"])
+    model = LOOP_MODELS[kind]
+    loop = _table(c["loop"], "claims.loop", {"Ts"} | set(model))
+    Ts = _number(loop["Ts"], "claims.loop.Ts", 1e-6, 1.0)
+    for name, value in model.items():    # the values are compared with the runtime's (coverage)
+        if type(loop[name]) is not type(value):
+            raise CertificateError(f"claims.loop.{name} = {loop[name]!r}: must be of type "
+                                   f"{type(value).__name__}")
     unc = _table(c["uncertainty"], "claims.uncertainty",
                  {"mass_range", "param_unc", "input_unc", "lfr", "order"})
     _mass_range(unc["mass_range"], "claims.uncertainty.mass_range")
@@ -350,8 +446,9 @@ def _check_schema(cert, where: str) -> dict:
     _integer(unc["order"], "claims.uncertainty.order", 1, 8)
     an = _table(c["analysis"], "claims.analysis", {"freqs", "omega_range"})
     _integer(an["freqs"], "claims.analysis.freqs", 20, MAX_FREQS)
-    if an["omega_range"] != list(OMEGA_RANGE):
-        raise CertificateError(f"claims.analysis.omega_range must be {list(OMEGA_RANGE)}")
+    if an["omega_range"] != omega_range(kind, Ts):
+        raise CertificateError(f"claims.analysis.omega_range must be {omega_range(kind, Ts)} for "
+                               f"a {kind} controller at Ts = {Ts!r} s")
     safety = _table(c["safety"], "claims.safety",
                     {"watchdog_cycles", "sensor_loss_cycles", "ramp_rate_N_per_s"})
     _integer(safety["watchdog_cycles"], "claims.safety.watchdog_cycles", 1, 10_000)
@@ -366,6 +463,25 @@ def _check_schema(cert, where: str) -> dict:
         raise CertificateError(f"claims.result.robustly_stable = {res['robustly_stable']!r}: "
                                "must be true or false")
     return c
+
+
+def _check_controller_schema(ctrl) -> str:
+    """The kind of a valid claims.controller: velocity {gain} or statespace {sha256}."""
+    kind = ctrl.get("kind") if isinstance(ctrl, dict) else None
+    if kind not in LOOP_MODELS:
+        raise CertificateError(f"claims.controller.kind {kind!r}: 'velocity' or 'statespace'")
+    if kind == "velocity":
+        _table(ctrl, "claims.controller", {"kind", "gain", "spec"})
+        _number(ctrl["gain"], "claims.controller.gain", -1e7, 1e7)
+    else:
+        _table(ctrl, "claims.controller", {"kind", "sha256", "spec"})
+        digest = ctrl["sha256"]
+        if not (isinstance(digest, str) and len(digest) == 64
+                and all(ch in "0123456789abcdef" for ch in digest)):
+            raise CertificateError(f"claims.controller.sha256 = {digest!r}: must be 64 lowercase "
+                                   "hex digits")
+    _text(ctrl["spec"], "claims.controller.spec")
+    return kind
 
 
 def _no_constants(name):
@@ -409,20 +525,18 @@ def _verify_signature(cert: dict, keys, where: str) -> str:
 
 def _check_coverage(c: dict, run: RunConditions, policy: Policy, where: str) -> list[str]:
     """Reasons (empty: none) why claims ``c`` do not cover ``run``."""
-    from qcar.controllers import VelocityFeedback
-
     why = []
     if c["rig"]["params_sha256"] != rig_digest(run.params):
         why.append(f"certifies a different rig (parameters of {c['rig']['source']!r}); run "
                    "`qcar certify` for this rig file")
-    gain = c["controller"]["gain"]
-    if not (isinstance(run.controller, VelocityFeedback) and run.controller.R == gain):
-        why.append(f"certifies controller velocity:{gain!r} exactly, not "
-                   f"{getattr(run.controller, 'spec', run.controller)!r}")
+    why += _controller_coverage(c["controller"], run)
     if c["loop"]["Ts"] != run.Ts:
         why.append(f"certifies Ts = {c['loop']['Ts']!r} s, the run has --Ts {run.Ts!r}")
-    if {k: c["loop"][k] for k in LOOP_DELAY} != LOOP_DELAY:
-        why.append(f"assumes the loop delay {c['loop']!r}, this runtime has {LOOP_DELAY}")
+    kind = c["controller"]["kind"]
+    model = LOOP_MODELS[kind]
+    if {k: c["loop"][k] for k in model} != model:
+        why.append(f"assumes the loop model {c['loop']!r}; this runtime runs a {kind} controller "
+                   f"as {model}")
     if c["safety"] != run.safety():
         why.append(f"certifies the safety options {c['safety']}, the run has {run.safety()}")
     unc = c["uncertainty"]
@@ -446,6 +560,30 @@ def _check_coverage(c: dict, run: RunConditions, policy: Policy, where: str) -> 
     return why
 
 
+def _controller_coverage(cc: dict, run: RunConditions) -> list[str]:
+    """The run's controller must be exactly the certified one: the same kind, the gain ``==``
+    or the same :func:`controller_digest`, and a state-space controller sampled at the run's Ts."""
+    from qcar.controllers import DiscreteStateSpace, VelocityFeedback
+
+    ctrl, shown = run.controller, getattr(run.controller, "spec", run.controller)
+    if cc["kind"] == "velocity":
+        if isinstance(ctrl, VelocityFeedback) and ctrl.R == cc["gain"]:
+            return []
+        return [f"certifies controller velocity:{cc['gain']!r} exactly, not {shown!r}"]
+    certified = f"the state-space controller {cc['spec']!r} (sha256 {cc['sha256'][:16]}...)"
+    if not isinstance(ctrl, DiscreteStateSpace):
+        return [f"certifies {certified}, not {shown!r}"]
+    why = []
+    digest = controller_digest(ctrl)
+    if digest != cc["sha256"]:
+        why.append(f"certifies {certified} exactly; the run's controller {shown!r} has sha256 "
+                   f"{digest[:16]}...: some value differs (certify it anew)")
+    mismatch = _check_sample_time(ctrl, run.Ts, "the run's --Ts")
+    if mismatch:
+        why.append(mismatch)
+    return why
+
+
 _VERIFIED: dict[bytes, dict] = {}   # analysis inputs -> re-computed result, for this process
 
 
@@ -456,17 +594,28 @@ def _analysis_key(claims: dict) -> bytes:
     return claims_digest(inputs)
 
 
-def verify_proof(claims: dict, params) -> dict:
+def verify_proof(claims: dict, params, controller=None) -> dict:
     """Re-verify the claimed proof; returns the re-computed result or CertificateError.
 
     Today by re-running the analysis the claims describe (memoised per process by the
-    analysis inputs: a process runs one analysis once). Issue 11's check of the stored μ scalings
+    analysis inputs: a process runs one analysis once). The claims name a state-space controller
+    by its digest only, so ``controller`` (the one that will run) must be given for that kind and
+    match the digest. Issue 11's check of the stored μ scalings
     (``qcar.robust.check_certificate``) replaces the body of this one function.
     """
+    from qcar.controllers import DiscreteStateSpace, VelocityFeedback
+
+    cc = claims["controller"]
+    if cc["kind"] == "velocity":
+        controller = VelocityFeedback(cc["gain"])
+    elif not (isinstance(controller, DiscreteStateSpace)
+              and controller_digest(controller) == cc["sha256"]):
+        raise CertificateError(f"the proof about {cc['spec']!r} can only be re-run with the "
+                               f"controller whose sha256 is {cc['sha256']}")
     digest = _analysis_key(claims)
     result = _VERIFIED.get(digest)
     if result is None:
-        result = analyse(params, claims["controller"]["gain"], claims["uncertainty"],
+        result = analyse(params, controller, claims["uncertainty"],
                          claims["loop"]["Ts"], claims["analysis"]["freqs"])
         _VERIFIED[digest] = result
     mu, claimed = result["mu_upper_peak"], claims["result"]["mu_upper_peak"]
@@ -490,7 +639,7 @@ def check(path, run: RunConditions, policy: Policy) -> dict:
     if why:
         raise CertificateError(f"{path}: " + "; ".join(why))
     try:
-        verify_proof(claims, run.params)
+        verify_proof(claims, run.params, run.controller)
     except CertificateError as exc:
         raise CertificateError(f"{path}: {exc}") from None
     return dict(claims, signed_by=signer)

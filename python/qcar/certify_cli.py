@@ -2,10 +2,13 @@
 
     qcar keygen --out lab            # lab.key (private, 0600) and lab.pub
     qcar certify --controller velocity:-3000 --key lab.key --out cert.json [analysis options]
+    qcar certify --controller CTRL.toml --key lab.key --out cert.json [analysis options]
     qcar hil ... --certificate cert.json --trust lab.pub
 
 The certificate binds what the analysis assumed (qcar.certificate): the rig's parameters, the
-gain exactly, --Ts and the loop delay, the uncertainty, and the run's safety options
+controller exactly (the gain, or the digest of the state-space controller as loaded), --Ts and
+the loop model (velocity feedback: the paper's 1.5 Ts Padé delay; a state-space file: the
+sampled-data loop at its Ts), the uncertainty, and the run's safety options
 (--watchdog-cycles, --sensor-loss-cycles, --ramp-rate, with qcar hil's defaults), so a run that
 differs in any of them is refused by the gate.
 """
@@ -21,11 +24,13 @@ def add_certify_arguments(parser) -> None:
     from qcar import mu_cli
 
     a = parser.add_argument
-    a("--controller", required=True, metavar="SPEC", help="velocity:R (N s/m)")
+    a("--controller", required=True, metavar="SPEC",
+      help="velocity:R (N s/m) or a state-space controller file CTRL.toml")
     a("--key", required=True, metavar="FILE", help="Ed25519 private key (qcar keygen) to sign with")
     a("--out", required=True, metavar="JSON", help="certificate file to write")
     a("--Ts", type=float, default=1e-3, metavar="S",
-      help="sample time of the loop the analysis assumes (delay 1.5 Ts) (1e-3)")
+      help="sample time of the loop the analysis assumes; a state-space file's Ts must equal it "
+           "(1e-3)")
     a("--watchdog-cycles", type=int, default=5, metavar="N", help="as qcar hil (5)")
     a("--sensor-loss-cycles", type=int, default=5, metavar="N", help="as qcar hil (5)")
     a("--ramp-rate", type=float, default=None, metavar="N/S",
@@ -71,6 +76,20 @@ def _safety(args, p) -> dict:
                          args.ramp_rate).safety()
 
 
+def _controller(args):
+    """The controller to certify: velocity feedback or a state-space file that loads."""
+    import qcar
+    from qcar.cli import CliError
+
+    try:
+        ctrl = qcar.controllers.parse_controller_spec(args.controller)
+    except ValueError as exc:                   # ControllerError: missing file, bad TOML or matrix
+        raise CliError(f"--controller {args.controller}: cannot be loaded: {exc}") from None
+    if isinstance(ctrl, qcar.controllers.Passive):
+        raise CliError(f"--controller {args.controller!r}: the passive rig needs no certificate")
+    return ctrl
+
+
 def cmd_certify(args) -> int:
     """μ analysis of the controller on the rig, written as a signed certificate."""
     import qcar
@@ -79,15 +98,19 @@ def cmd_certify(args) -> int:
     from qcar.mu_cli import _check_level, parse_range
 
     p = _load_rig(args.rig)
-    ctrl = qcar.controllers.parse_controller_spec(args.controller)
-    if not isinstance(ctrl, qcar.controllers.VelocityFeedback):
-        raise CliError(f"--controller {args.controller!r}: qcar certify analyses velocity feedback "
-                       "(velocity:R) so far; state-space controllers cannot be certified yet")
+    ctrl = _controller(args)
     from qcar.outfiles import check_output
 
     out_path = check_output(args.out, "--out")
     if not (math.isfinite(args.Ts) and 1e-6 <= args.Ts <= 1.0):
         raise CliError(f"--Ts {args.Ts!r}: must be in [1e-06, 1] s")
+    try:
+        if isinstance(ctrl, qcar.controllers.DiscreteStateSpace):
+            ctrl.check_sample_time(args.Ts)
+    except qcar.controllers.ControllerError:
+        raise CliError(f"--controller {args.controller}: its sample time Ts = {ctrl.Ts!r} s differs "
+                       f"from --Ts {args.Ts!r} s; certify it with --Ts {ctrl.Ts!r} (and run qcar "
+                       f"hil with the same --Ts)") from None
     if not 20 <= args.freqs <= certificate.MAX_FREQS:
         raise CliError(f"--freqs {args.freqs}: must be in [20, {certificate.MAX_FREQS}]")
     if not 1 <= args.order <= 8:
@@ -101,7 +124,7 @@ def cmd_certify(args) -> int:
         key = certificate.load_private_key(args.key)
     except certificate.CertificateError as exc:
         raise CliError(f"--key: {exc}") from None
-    cert = certificate.certify(p, args.rig or "built-in test rig (qcar.Params.testrig())", ctrl.R,
+    cert = certificate.certify(p, args.rig or "built-in test rig (qcar.Params.testrig())", ctrl,
                                uncertainty, args.Ts, args.freqs, safety, key)
     certificate.save(cert, out_path)
     res = cert["claims"]["result"]

@@ -34,7 +34,8 @@ class GateDecision:
     certificate: str | None
     note: str
     announce: bytes | None = None     # 8 bytes of the claims digest, sent / required on the bus
-    gain: float | None = None         # the certified gain: the drive checks commands against it
+    gain: float | None = None         # certified velocity gain: the drive's law check (None: a
+    #                                   state-space controller, which gets no law check)
     verified: tuple = ()              # what the gate checked, one line each
 
     def as_dict(self) -> dict:
@@ -65,8 +66,7 @@ def decide(certificate: str | Path | None, no_gate: bool, run=None, rig_path=Non
     verified = (f"signature: Ed25519, key {claims['signed_by']} (trusted: {policy.source}, "
                 f"{len(policy.keys)} key(s))",
                 f"rig parameters sha256 {claims['rig']['params_sha256']}",
-                f"controller velocity:{claims['controller']['gain']!r} (exact)",
-                f"Ts {claims['loop']['Ts']!r} s, loop delay {claims['loop']['delay_Ts']} Ts",
+                _controller_line(claims),
                 f"safety {claims['safety']}",
                 f"uncertainty m_C [{unc['mass_range'][0]:g}, {unc['mass_range'][1]:g}] kg, "
                 f"param_unc {unc['param_unc']:g}, input_unc {unc['input_unc']:g} (rig minimum "
@@ -77,4 +77,15 @@ def decide(certificate: str | Path | None, no_gate: bool, run=None, rig_path=Non
                         f"[{unc['mass_range'][0]:g}, {unc['mass_range'][1]:g}] kg",
                         announce=claims_digest({k: v for k, v in claims.items()
                                                 if k != "signed_by"})[:8],
-                        verified=verified, gain=claims["controller"]["gain"])
+                        verified=verified, gain=claims["controller"].get("gain"))
+
+
+def _controller_line(claims) -> str:
+    """What the gate verified of the controller and the loop it was analysed on."""
+    c, loop = claims["controller"], claims["loop"]
+    if c["kind"] == "velocity":
+        return (f"controller velocity:{c['gain']!r} (exact; the drive checks every command "
+                f"against it); Ts {loop['Ts']!r} s, loop delay {loop['delay_Ts']} Ts (Padé)")
+    return (f"controller {c['spec']} sha256 {c['sha256']} (exactly as loaded; the drive checks "
+            f"the announced certificate only); Ts {loop['Ts']!r} s, sampled-data loop (ZOH, "
+            f"{loop['compute_delay_samples']} sample of compute delay, no Padé loop delay)")
