@@ -54,11 +54,15 @@ def test_bad_input_is_a_clear_error(argv, needle, capsys):
 
 
 def test_unknown_option_and_missing_gain(capsys):
-    for argv in (["mu", "--gain", "-5000", "--bogus"], ["mu"], ["mu", "--gain", "-5000", "--lfr", "fancy"]):
+    for argv in (["mu", "--gain", "-5000", "--bogus"], ["mu", "--gain", "-5000", "--lfr", "fancy"]):
         with pytest.raises(SystemExit) as e:
             main(argv)
         assert e.value.code == 2
     assert "--bogus" in capsys.readouterr().err
+    # neither --gain nor --controller (both repeatable, so argparse cannot require one): one line
+    assert main(["mu"]) == 2
+    err = capsys.readouterr().err
+    assert err == "qcar mu: error: qcar mu needs --gain R or --controller SPEC (each repeatable)\n"
 
 
 def test_nominally_unstable_loop_is_a_completed_analysis(capsys):

@@ -1,7 +1,6 @@
 """qcar mu --controller: any controller analysed on the sampled-data loop."""
 import json
 
-import pytest
 
 from qcar.cli import main
 
@@ -34,8 +33,4 @@ def test_bad_controller_is_a_clear_error(tmp_path, capsys):
     assert "sample time Ts = 0.002 s differs from the loop's Ts = 0.001 s" in capsys.readouterr().err
     assert main(["mu", "--controller", str(tmp_path / "none.toml")]) == 2
     assert "no such controller file" in capsys.readouterr().err
-    with pytest.raises(SystemExit) as e:
-        main(["mu", "--controller", "velocity:-3000", "--gain", "-3000"])
-    assert e.value.code == 2
-    assert "not allowed with argument" in capsys.readouterr().err
 

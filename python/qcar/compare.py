@@ -209,7 +209,7 @@ def run(args) -> int:
     from pathlib import Path
 
     import qcar
-    from qcar.cli import _write_rows, parse_masses
+    from qcar.cli import _write_table, parse_masses
     from qcar.report import compare_table, plot_compare_time, plot_rms_vs_mass
 
     p = qcar.Params.from_toml(args.rig) if args.rig else qcar.Params.testrig()
@@ -238,7 +238,7 @@ def run(args) -> int:
     files = []
     if out_dir is not None:
         out_dir.mkdir(exist_ok=True)
-        _write_rows(out_dir / "runs.csv", cmp.runs)
+        _write_table(out_dir / "runs.csv", "--out", cmp.runs)
         files.append(out_dir / "runs.csv")
         for i, road in enumerate(roads):
             slug = re.sub(r"[^A-Za-z0-9]+", "_", road).strip("_")
