@@ -35,7 +35,9 @@ def test_json_fields_and_verdict(run_7000):
     # issue 13: --json carries the frequency grid and both bounds, so the figure can be re-plotted
     w, up, lo = o["frequency_rad_s"], o["mu_upper"], o["mu_lower"]
     assert len(w) == len(up) == len(lo) == o["n_frequencies"] and w == sorted(w)
-    assert max(up) == pytest.approx(o["mu_upper_peak"])
+    # the reported peak is the upper bound proved on the whole frequency axis (issue 11): at least
+    # the gridded bounds' maximum, and close to it on this smooth problem
+    assert max(up) <= o["mu_upper_peak"] <= max(up) * 1.01
     assert all(u >= v for u, v in zip(up, lo) if v is not None) and any(v is not None for v in lo)
 
 
@@ -59,8 +61,10 @@ def test_unknown_option_and_missing_gain(capsys):
             main(argv)
         assert e.value.code == 2
     assert "--bogus" in capsys.readouterr().err
-    assert main(["mu"]) == 2   # --gain and --controller both repeat, so "none of them" is checked after parsing
-    assert "needs --gain R or --controller SPEC" in capsys.readouterr().err
+    # neither --gain nor --controller (both repeatable, so argparse cannot require one): one line
+    assert main(["mu"]) == 2
+    err = capsys.readouterr().err
+    assert err == "qcar mu: error: qcar mu needs --gain R or --controller SPEC (each repeatable)\n"
 
 
 def test_nominally_unstable_loop_is_a_completed_analysis(capsys):
