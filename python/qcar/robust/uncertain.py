@@ -343,7 +343,11 @@ def as_uncertain(obj):
     import control as ct
 
     if isinstance(obj, ct.TransferFunction):
-        obj = ct.ss(obj)
+        # A SISO transfer function is realised from its own coefficients (scipy's companion form):
+        # with slycot installed python-control would use TD04AD, whose balanced realisation of a
+        # biproper 100((s+1)/(0.001s+1))^3 (D = 1e11) is off by 8e-4 at low frequency, against 8e-8.
+        siso = obj.ninputs == 1 and obj.noutputs == 1
+        obj = ct.tf2ss(obj, method="scipy") if siso else ct.ss(obj)
     if isinstance(obj, ct.StateSpace):
         dt = obj.dt if obj.dt not in (None, True) else 0
         return UncertainSystem(obj.A, obj.B, obj.C, obj.D, [], dt)
