@@ -6,7 +6,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 Q=.venv/bin/qcar
 mkdir -p out
-$Q certify --controller velocity:-5000 --mass 45:125 --param-unc 0.4 --input-unc 0.2 --out out/cert_R5000.json
+test -f out/lab.key || $Q keygen --out out/lab
+$Q certify --controller velocity:-5000 --mass 45:125 --param-unc 0.4 --input-unc 0.2 --key out/lab.key --out out/cert_R5000.json
 rm -rf out/mc_R5000
 $Q campaign run rig/campaigns/velocity_5000.toml --certificate out/cert_R5000.json --out out/mc_R5000
 $Q campaign report out/mc_R5000

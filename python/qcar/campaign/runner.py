@@ -162,7 +162,8 @@ def _run_chunks(client, camp, out, todo, roads, per, n_chunks, n_done, progress)
     road_f = client.scatter(roads, broadcast=True, hash=False)
     futs = [client.submit(run_chunk, p, c, ctrls, road_f, camp, key=f"qcar-chunk-{camp.digest()}-{c.index}",
                           pure=False) for c in todo]
-    with tqdm(total=n_chunks * per, initial=n_done * per, unit="case", disable=not progress, file=sys.stderr) as bar:
+    with tqdm(total=n_chunks * per, initial=n_done * per, unit="case", file=sys.stderr,
+              disable=None if progress else True) as bar:  # None: a bar only on a terminal
         for fut in as_completed(futs):
             table = fut.result()
             _write(out, int(table["chunk"][0].as_py()), table)

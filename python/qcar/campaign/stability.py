@@ -76,7 +76,8 @@ def stability_map(client, p, masses, mu_ranges, road, t_end: float, param_unc: f
             for r in mu_ranges]
     futs += [client.submit(nonlinear_limit, p, m, road, t_end, R_far, tol, pure=False) for m in masses]
     results = []
-    for fut in tqdm(as_completed(futs), total=len(futs), unit="task", disable=not progress):
+    for fut in tqdm(as_completed(futs), total=len(futs), unit="task",
+                    disable=None if progress else True):  # None: a bar only on a terminal
         results.append(fut.result())
     nl = sorted((r for r in results if "m_C" in r), key=lambda r: r["m_C"])
     mu = sorted((r for r in results if "m_range" in r), key=lambda r: r["m_range"][0])
