@@ -92,7 +92,7 @@ def test_bad_input():
     with pytest.raises(UncertainError, match="zero or negative width"):
         ureal("k", 0.0, percent=10)
     with pytest.raises(UncertainError, match="exactly one of"):
-        ureal("k", 1.0)
+        ureal("k", 1.0, percent=10, plusminus=1)
     k = ureal("k", 1.0, percent=10)
     with pytest.raises(UncertainError, match=r"unknown uncertain name\(s\) \['q'\]"):
         k.evaluate({"q": 1.0})

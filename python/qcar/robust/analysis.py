@@ -200,7 +200,8 @@ def robstab(sys, omega=None, *, fixed=(), tol=1e-6, progress=None, guarantee=Tru
         axis with frequency intervals (continuous time, no fixed atoms; see mu.intervals).
         The result's guarantee field says which guarantee it carries."""
     A, B, C, D, blk, names, nw, nz, dt, atoms = _lft_matrices(sys)
-    fixed = set(fixed)
+    fixed = {fixed} if isinstance(fixed, str) else set(fixed)  # one name or several
+    _check_robstab_options(omega, tol, guarantee)
     if fixed - set(names):
         raise UncertainError(f"fixed names {sorted(fixed - set(names))} are not atoms of this system ({sorted(set(names))})")
     if not _stable(A, dt):
@@ -247,6 +248,19 @@ def robstab(sys, omega=None, *, fixed=(), tol=1e-6, progress=None, guarantee=Tru
         destab.update({n: atoms[n].value(0.0) for n in fixed if n not in destab})
         verified, growth = _verify_destabilising(sys, destab, dt, tol * (1 + wl))
     return RobStabResult(lower, upper, wl, destab, verified, growth, True, sw, kind, coverage)
+
+
+def _check_robstab_options(omega, tol, guarantee):
+    """One clear UncertainError per bad keyword argument of robstab."""
+    if omega is not None:
+        w = np.asarray(omega)
+        if (w.ndim != 1 or w.size == 0 or not np.issubdtype(w.dtype, np.number) or np.iscomplexobj(w)
+                or not np.all(np.isfinite(w)) or np.any(w < 0)):
+            raise UncertainError(f"omega must be a non-empty 1-D array of finite frequencies >= 0 (rad/s), got {omega!r}")
+    if isinstance(tol, bool) or not isinstance(tol, (int, float, np.integer, np.floating)) or not np.isfinite(tol) or tol < 0:
+        raise UncertainError(f"tol must be a finite number >= 0, got {tol!r}")
+    if not isinstance(guarantee, (bool, np.bool_)):
+        raise UncertainError(f"guarantee must be True or False, got {guarantee!r}")
 
 
 def _cover(A, B1, C1, D11, blk, sw, peak_u):

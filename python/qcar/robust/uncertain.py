@@ -145,22 +145,27 @@ class ULTIDyn:
 
 
 def ureal(name, nominal, *, percent=None, range=None, plusminus=None):
-    """Uncertain real parameter.  Give exactly one of percent=, range=(lo, hi), plusminus=
-    (a number d for nominal +- d, or a pair (-dl, dh))."""
+    """Uncertain real parameter.  Give at most one of percent=, range=(lo, hi), plusminus=
+    (a number d for nominal +- d, or a pair (-dl, dh)); none gives MATLAB's default, +- 1."""
     name = _check_name(name)
-    nominal = _finite_real(nominal, "nominal")
+    nominal = _finite_real(nominal, f"ureal {name!r}: nominal")
     given = [k for k, v in (("percent", percent), ("range", range), ("plusminus", plusminus)) if v is not None]
-    if len(given) != 1:
-        raise UncertainError(f"ureal {name!r}: give exactly one of percent=, range=, plusminus= (got {given or 'none'})")
+    if len(given) > 1:
+        raise UncertainError(f"ureal {name!r}: give exactly one of percent=, range=, plusminus= (got {given})")
+    if not given:
+        plusminus = 1.0  # MATLAB's ureal('k', 10): PlusMinus [-1, 1]
     if percent is not None:
-        p = _finite_real(percent, "percent")
+        p = _finite_real(percent, f"ureal {name!r}: percent")
         lo, hi = nominal - abs(nominal) * abs(p) / 100, nominal + abs(nominal) * abs(p) / 100
     elif range is not None:
         if np.shape(range) != (2,):
             raise UncertainError(f"ureal {name!r}: range must be a pair (lo, hi), got {range!r}")
-        lo, hi = (_finite_real(v, "range") for v in range)
+        lo, hi = (_finite_real(v, f"ureal {name!r}: range") for v in range)
     else:
-        pm = np.atleast_1d(np.asarray(plusminus, float))
+        pm = np.atleast_1d(np.asarray(plusminus))
+        if np.iscomplexobj(pm) or not np.issubdtype(pm.dtype, np.number) or not np.all(np.isfinite(pm)):
+            raise UncertainError(f"ureal {name!r}: plusminus must hold finite real numbers, got {plusminus!r}")
+        pm = pm.astype(float)
         if pm.shape == (1,):
             lo, hi = nominal - abs(pm[0]), nominal + abs(pm[0])
         elif pm.shape == (2,):
@@ -687,6 +692,17 @@ def lftdata(sys):
     re = UncertainSystem(sys.A, sys.B[:, icol], sys.C[orow], sys.D[np.ix_(orow, icol)], [], sys.dt)
     M = _finish(re)
     return M, np.array(blk, int).reshape(-1, 2), names
+
+
+def usubs(sys, values=None, **named):
+    """MATLAB's usubs: substitute uncertain atoms by name, as a dict and/or keywords,
+    ``usubs(sys, k=2.0)`` = ``usubs(sys, {"k": 2.0})`` = ``as_uncertain(sys).evaluate(...)``."""
+    if values is not None and not isinstance(values, dict):
+        raise UncertainError(f"usubs: values must be a dict {{name: value}}, got {type(values).__name__}")
+    both = sorted(set(values or {}) & set(named))
+    if both:
+        raise UncertainError(f"usubs: {both} given both in the dict and as keywords")
+    return as_uncertain(sys).evaluate({**(values or {}), **named})
 
 
 def usample(sys, n=1, seed=None):

@@ -7,8 +7,8 @@ import sys
 import numpy as np
 
 from .lmi import _try_lmi
-from .lower import _lower_bound
-from .structure import BlockStructure, MuInputError, MuResult, Scalings, _unit_scalings
+from .lower import _lower_bound, verify_delta
+from .structure import BlockStructure, MuInputError, MuResult, Scalings, _power_of_two_scale, _unit_scalings
 from .upper import _upper_in_frame, osborne
 
 
@@ -90,9 +90,13 @@ def mussv(M, blk, *, lower=True, restarts=2, refine=None, maxiter=300, seed=0, w
     """
     st = BlockStructure(blk)
     Ms = st.check_matrix(M)
-    if lower not in (True, False, "fast"):
-        raise MuInputError(f"lower must be True, False or 'fast', got {lower!r}")
+    _check_options(lower, restarts, refine, maxiter, warm, target, progress)
     N = Ms.shape[0]
+    # mu is homogeneous (mu(cM) = |c| mu(M)): work on M / c with c a power of two near max|M|
+    # (exact in floating point), so that 1e200 * M does not overflow M^H M nor 1e-200 * M
+    # underflow; the bounds, Delta and G are mapped back below
+    c = _power_of_two_scale(Ms)
+    Ms = Ms / c[:, None, None]
     Mp = st.pad(Ms)
     logd = osborne(Mp, st)
     rng = np.random.default_rng(seed)
@@ -101,17 +105,39 @@ def mussv(M, blk, *, lower=True, restarts=2, refine=None, maxiter=300, seed=0, w
     x_prev = None
     with _single_thread_blas():
         for n in range(N):
+            tn = None if target is None else target / c[n]
             u, lb, D, sc, x_prev = _mussv_one(Ms[n], Mp[n], st, logd[n], x_prev if warm else None,
-                                              lower, restarts, refine, maxiter, rng, target, rng_power)
-            up.append(u)
-            lo.append(lb)
-            deltas.append(D)
-            Dls.append(sc[0]); Drs.append(sc[1]); Gs.append(sc[2])
+                                              lower, restarts, refine, maxiter, rng, tn, rng_power)
+            up.append(u * c[n])
+            lo.append(lb * c[n])
+            deltas.append(D / c[n])
+            Dls.append(sc[0]); Drs.append(sc[1]); Gs.append(sc[2] * c[n])  # G scales with M in the LMI
             _report(progress, n + 1, N)
     if np.asarray(M).ndim == 2:
         return MuResult(up[0], lo[0], deltas[0], Scalings(Dls[0], Drs[0], Gs[0]), np.asarray(blk))
     return MuResult(np.array(up), np.array(lo), deltas,
                     Scalings(np.array(Dls), np.array(Drs), np.array(Gs)), np.asarray(blk))
+
+
+def _check_options(lower, restarts, refine, maxiter, warm, target, progress):
+    """One clear MuInputError per bad keyword argument of mussv (name, value, what is allowed)."""
+    def is_int(v):
+        return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+
+    if lower not in (True, False, "fast") or isinstance(lower, (int, float)) and not isinstance(lower, bool):
+        raise MuInputError(f"lower must be True, False or 'fast', got {lower!r}")
+    if refine not in (None, "lmi", "auto"):
+        raise MuInputError(f"refine must be None, 'lmi' or 'auto', got {refine!r}")
+    for name, v in (("restarts", restarts), ("maxiter", maxiter)):
+        if not is_int(v) or v < 0:
+            raise MuInputError(f"{name} must be an integer >= 0, got {v!r}")
+    if not isinstance(warm, (bool, np.bool_)):
+        raise MuInputError(f"warm must be True or False, got {warm!r}")
+    if target is not None and (not isinstance(target, (int, float, np.integer, np.floating))
+                               or isinstance(target, bool) or not np.isfinite(target) or target <= 0):
+        raise MuInputError(f"target must be None or a finite number > 0, got {target!r}")
+    if not (progress is None or isinstance(progress, bool) or callable(progress)):
+        raise MuInputError(f"progress must be None, True/False or a callable(i, N), got {progress!r}")
 
 
 def _report(progress, i, N):
@@ -133,12 +159,57 @@ def _mussv_one(M, Mp, st, logd, x_prev, lower, restarts, refine, maxiter, rng, t
                                                                 full=maxiter > 0)
     lb, D = 0.0, np.zeros((st.cols, st.rows), complex)
     if lower:
-        lb, D = _lower_bound(Mp / s, st, T0i @ prob.unpack(x)[1] @ np.linalg.eigh(prob.hermitian(x)[0])[1][:, -1],
-                             beta, restarts, rng, rng_power, gain=lower != "fast")
-        lb, D = lb * s, D / s
+        lb, D = _lower_in_frame(M, Mp, st, prob, x, T0i, beta, s, restarts, rng, rng_power, lower != "fast")
     if refine == "lmi" or (refine == "auto" and st.size <= 12 and upper > 1.02 * lb and upper > 0):
         res = _try_lmi(M, st, lb, upper)
         if res is not None:
             upper, (Dl, Dr, G) = res
     upper = max(upper, lb)  # numerical safety: the bounds never cross
     return upper, lb, D, (Dl, Dr, G), x
+
+
+def _lower_in_frame(M, Mp, st, prob, x, T0i, beta, s, restarts, rng, rng_power, gain):
+    """Lower bound searched in the upper bound's balanced frame Mn = T0 M T0^-1 / s.
+
+    T0 commutes with every structured Delta, so det(I - Mn Delta) = 0 iff det(I - M Delta s) = 0:
+    the frame changes neither mu nor which Delta are valid, only how well-conditioned the
+    search is.  In M's own coordinates a full similarity on repeated blocks (an entry 1e3 in
+    T) made the searches lose the singular point (1.18 -> 0); the frame undoes such a T, so the
+    bound no longer depends on it.  The Delta is verified again on M itself; if that fails
+    (rounding of an ill-conditioned frame), the search is repeated in M's coordinates."""
+    worst = prob.unpack(x)[1] @ np.linalg.eigh(prob.hermitian(x)[0])[1][:, -1]  # (in the frame)
+    V = _canonical_rotation(prob.M, st)
+    lb, D = _lower_bound(V.conj().T @ prob.M @ V, st, V.conj().T @ worst, beta, restarts, rng, rng_power,
+                         gain=gain)
+    lb, D = lb * s, D / s
+    if lb == 0 or verify_delta(M, D):
+        return lb, D
+    lb, D = _lower_bound(Mp / s, st, T0i @ worst, beta, restarts, rng, rng_power, gain=gain)
+    return lb * s, D / s
+
+
+def _canonical_rotation(Mn, st):
+    """Block-diagonal unitary V fixing the balanced frame's remaining freedom.
+
+    The frame is unique only up to a unitary on each repeated block (and a phase on each
+    scalar one), and the searches' starts are not invariant under it.  V diagonalises each
+    repeated block's Gram matrix M[b,:] M[b,:]^H + M[:,b]^H M[:,b] (covariant: U -> U V); the
+    phases left are fixed by making M[0,k] + conj(M[k,0]) real positive, so that similar
+    matrices give (nearly) the same V^H Mn V.  V commutes with every structured Delta."""
+    V = np.eye(st.size, dtype=complex)
+    free = []  # indices whose phase is free (not a full block)
+    for b, sl in zip(st.blocks, st.slots):
+        if b.kind == "full":
+            continue
+        free.extend(sl)
+        if b.size > 1:
+            R, C = Mn[sl, :], Mn[:, sl]
+            V[np.ix_(sl, sl)] = np.linalg.eigh(R @ R.conj().T + C.conj().T @ C)[1]
+    Mc = V.conj().T @ Mn @ V
+    if free:
+        k0, ks = free[0], np.array(free[1:], dtype=int)
+        ref = Mc[k0, ks] + Mc[ks, k0].conj()
+        ph = np.ones(st.size, complex)
+        ph[ks] = np.where(np.abs(ref) > 0, np.abs(ref) / np.where(ref == 0, 1, ref), 1)
+        V = V * ph[None, :]
+    return V

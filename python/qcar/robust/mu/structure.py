@@ -123,7 +123,18 @@ class MuResult:
     scalings: Scalings
     blk: np.ndarray = field(repr=False, default=None)
 
+    def __iter__(self):
+        """``upper, lower = mussv(M, blk)`` as in MATLAB's ``bounds = mussv(...)``."""
+        return iter((self.upper, self.lower))
+
 
 def _unit_scalings(st):
     return (np.eye(st.rows, dtype=complex), np.eye(st.cols, dtype=complex),
             np.zeros((st.cols, st.rows), complex))
+
+
+def _power_of_two_scale(Ms):
+    """Per matrix of an (N, n, m) stack, the power of two closest to max|M| (1 for a zero
+    matrix): dividing by it is exact in floating point, and mu is homogeneous."""
+    big = np.abs(Ms).max(axis=(1, 2))
+    return np.where(big > 0, np.exp2(np.round(np.log2(np.where(big > 0, big, 1.0)))), 1.0)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import optimize
 
-from .structure import BlockStructure, MuInputError
+from .structure import BlockStructure, MuInputError, _power_of_two_scale
 
 
 def _groups(st):
@@ -327,13 +327,17 @@ def check_upper_bound(M, blk, beta, scalings, rtol=1e-8):
     Verifies the structure of D and G (block diagonal, D Hermitian positive definite and
     a multiple of identity on full blocks, G Hermitian and only on real blocks) and evaluates
     ``lambda_max(M^H D_l M - beta^2 D_r + j (G M - M^H G^H)) <= rtol * (||M^H D_l M|| + beta^2 ||D_r||)``.
-    Returns (ok, lambda_max).  Works on one matrix (scalings from a single result)."""
+    Returns (ok, lambda_max).  Works on one matrix (scalings from a single result).
+    The inequality is evaluated divided by c^2 (M / c, beta / c, G / c with c = 2^k ~ max|M|,
+    exact), so that 1e200 * M does not overflow; lambda_max is that of the divided one."""
     st = BlockStructure(blk)
-    M = st.check_matrix(M)[0]
+    M = st.check_matrix(M)
+    c = float(_power_of_two_scale(M)[0])
+    M = M[0] / c
     Dl, Dr, G = (np.asarray(a, complex) for a in (scalings.D_l, scalings.D_r, scalings.G))
     if Dl.shape != (st.rows,) * 2 or Dr.shape != (st.cols,) * 2 or G.shape != (st.cols, st.rows):
         raise MuInputError("scalings do not match the block structure (check D_l, D_r, G shapes)")
-    return _certified(M, st, beta, Dl, Dr, G, rtol, with_lmax=True)
+    return _certified(M, st, beta / c, Dl, Dr, G / c, rtol, with_lmax=True)
 
 
 def _certified(M, st, beta, Dl, Dr, G, rtol=1e-8, with_lmax=False):
