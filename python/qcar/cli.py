@@ -354,32 +354,23 @@ def build_parser() -> argparse.ArgumentParser:
         h.set_defaults(func=lambda a: hil_cli.run(a))
     else:
         h.set_defaults(func=lambda a: _missing("hil", hil_error))
-    from qcar import compare  # controllers side by side on the nonlinear rig
+    from qcar import campaign_cli, compare, mu_cli, synth_cli
 
-    cp = sub.add_parser("compare", help="controllers x masses x roads on the nonlinear rig: RMS table, "
-                                        "overlaid time plots, RMS vs mass")
-    compare.add_arguments(cp)
-    cp.set_defaults(func=compare.run)
-    from qcar import mu_cli  # robust stability over the payload range (qcar.uncertainty)
-
-    mu = sub.add_parser("mu", help="mu robust-stability analysis of F_act = R z_C_dot over a payload range")
-    mu_cli.add_arguments(mu)
-    mu.set_defaults(func=mu_cli.run)
+    _add_verb(sub, "compare", compare, "controllers x masses x roads on the nonlinear rig: RMS table, "
+                                       "overlaid time plots, RMS vs mass")
+    _add_verb(sub, "mu", mu_cli, "mu robust-stability analysis of a controller over a payload range")
     _add_fig5_and_log(sub)
-
-    from qcar import campaign_cli  # Monte Carlo campaigns on Dask (qcar.campaign)
-
-    cp = sub.add_parser("campaign", help="Monte Carlo campaigns of a certified controller on Dask, their verdict, "
-                                         "the stability map")
-    campaign_cli.add_arguments(cp)
-    cp.set_defaults(func=campaign_cli.run)
-
-    from qcar import synth_cli  # robust controller synthesis (qcar.synthesis)
-
-    sy = sub.add_parser("synth", help="robust controller synthesis (H-infinity / D-K) over a payload range")
-    synth_cli.add_arguments(sy)
-    sy.set_defaults(func=synth_cli.run)
+    _add_verb(sub, "campaign", campaign_cli, "Monte Carlo campaigns of a certified controller on Dask, their "
+                                             "verdict, the stability map")
+    _add_verb(sub, "synth", synth_cli, "robust controller synthesis (H-infinity / D-K) over a payload range")
     return parser
+
+
+def _add_verb(sub, name: str, module, help: str) -> None:
+    """A subcommand whose module has add_arguments(parser) and run(args)."""
+    parser = sub.add_parser(name, help=help)
+    module.add_arguments(parser)
+    parser.set_defaults(func=module.run)
 
 
 def _add_fig5_and_log(sub) -> None:

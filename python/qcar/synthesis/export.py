@@ -70,18 +70,6 @@ def discretise(K, Ts: float, prewarp: float):
     return ct.sample_system(K, Ts, method="tustin", prewarp_frequency=w)
 
 
-def _zoh(sys, Ts):
-    """ZOH of an uncertain system's M part (every input, w channels included, held)."""
-    import scipy.linalg as sla
-
-    from qcar.robust import UncertainSystem, as_uncertain
-
-    sys = as_uncertain(sys)
-    n, m = sys.B.shape
-    E = sla.expm(np.block([[sys.A, sys.B], [np.zeros((m, n + m))]]) * Ts)
-    return UncertainSystem(E[:n, :n], E[:n, n:], sys.C, sys.D, sys.occ, Ts)
-
-
 @dataclass
 class DiscreteMu:
     rs_upper: float        # peak mu upper bound, uncertainty only
@@ -100,7 +88,9 @@ def discrete_mu(open_loop, n_meas: int, Kd, Ts: float, omega=None, progress=None
 
     from qcar.robust import as_uncertain, lft, ultidyn
 
-    G = _zoh(open_loop, Ts)
+    from qcar.uncertainty import zoh
+
+    G = zoh(open_loop, Ts)
     nd = G.ninputs - 1
     ne = G.noutputs - n_meas
     # [d; u] -> [d; z^-1 u]
