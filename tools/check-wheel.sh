@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # CI step: what a user gets from `pip wheel .`. Builds the wheel (compiles the C++ core, a couple
-# of minutes), installs it into a fresh venv away from the checkout, and runs `qcar demo --skip-hil`
-# and `qcar hil` from there: the wheel must carry everything (the C++ module, rig/qcar.dbc, ...).
+# of minutes), installs it into a fresh venv away from the checkout, and runs `qcar demo` (with its
+# gated HIL run) and `qcar hil` from there: the wheel must carry everything (the C++ module, rig/qcar.dbc, ...).
 set -euo pipefail
 repo="$(cd "$(dirname "$0")/.." && pwd)"
 py="${PYTHON:-$repo/.venv/bin/python}"
@@ -19,8 +19,8 @@ wheel="$(ls "$work"/wheels/qcar-*.whl)"
 cd "$work"   # not the checkout: nothing may come from the source tree
 qcar="$work/venv/bin/qcar"
 "$qcar" --version
-"$qcar" demo --out "$work/demo" --skip-hil --duration 2
-test -s "$work/demo/fig8_bump.png" && test -s "$work/demo/certificate.json"   # --skip-hil keeps the mu step
+"$qcar" demo --out "$work/demo" --duration 2      # the whole main job: simulations, mu certificate, gated HIL run
+test -s "$work/demo/fig8_bump.png" && test -s "$work/demo/certificate.json" && test -s "$work/demo/hil/summary.json"
 "$qcar" hil --controller velocity:-3000 --no-gate --log-dir "$work/hil" --duration 1 --quiet
 test -s "$work/hil/bus.log" && test -s "$work/hil/summary.json"
-echo "check-wheel: the wheel works from a fresh venv (demo --skip-hil, hil)"
+echo "check-wheel: the wheel works from a fresh venv (demo, hil)"
