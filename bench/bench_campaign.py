@@ -28,7 +28,6 @@ def main() -> None:
     args = ap.parse_args()
 
     from qcar import campaign
-    from qcar.campaign.runner import run_chunk
     from qcar.controllers import parse_controller_spec
 
     per_block = args.cases // args.blocks

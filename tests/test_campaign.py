@@ -11,7 +11,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 import qcar
@@ -169,7 +168,7 @@ def test_report_lists_every_unstable_case_of_a_false_certificate(tmp_path, capsy
     toml = tmp_path / "c.toml"
     cert = tmp_path / "cert.json"
     _certificate(cert, "velocity:-9000", (45.0, 125.0), 0.0)
-    toml.write_text(f'certificate = "cert.json"\n[struts]\nsamples = 0\n[roads]\nspecs = ["bump:0.05:0.5"]\n'
+    toml.write_text('certificate = "cert.json"\n[struts]\nsamples = 0\n[roads]\nspecs = ["bump:0.05:0.5"]\n'
                     '[run]\nduration = 2.0\n')
     assert main(["campaign", "run", str(toml), "--out", str(tmp_path / "res"), "--quiet"]) == 0
     capsys.readouterr()

@@ -1,7 +1,6 @@
 """Issue 13: what a new user hit. Each test is named after what the user did and reproduced the
 problem before the fix (a traceback, a wrong answer, a file written despite an error)."""
 import csv
-import io
 import json
 import math
 import os

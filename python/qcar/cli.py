@@ -332,8 +332,6 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stop after the simulations (no mu analysis, hence no HIL: the gate needs the certificate)")
     d.set_defaults(func=cmd_demo)
 
-    from qcar import mu_cli
-
     from qcar import certify_cli
 
     c = sub.add_parser("certify", help="signed mu robust-stability certificate for a controller (the HIL gate)")

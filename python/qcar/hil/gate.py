@@ -71,7 +71,7 @@ def decide(certificate: str | Path | None, no_gate: bool, run=None, rig_path=Non
                 f"uncertainty m_C [{unc['mass_range'][0]:g}, {unc['mass_range'][1]:g}] kg, "
                 f"param_unc {unc['param_unc']:g}, input_unc {unc['input_unc']:g} (rig minimum "
                 f"met)",
-                f"proof re-verified by re-running the analysis: μ upper peak < 1")
+                "proof re-verified by re-running the analysis: μ upper peak < 1")
     return GateDecision(True, False, str(certificate),
                         f"certified: mu upper peak {res['mu_upper_peak']:.4f} < 1 for m_C in "
                         f"[{unc['mass_range'][0]:g}, {unc['mass_range'][1]:g}] kg",

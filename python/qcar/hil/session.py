@@ -23,7 +23,6 @@ during that sequence are recorded, not obeyed: they cannot cut it short.
 """
 from __future__ import annotations
 
-import contextlib
 import datetime
 import hashlib
 import math
@@ -197,12 +196,12 @@ class Session:
     def _check_sensor_resolution(self, params) -> None:
         """The frame must not be coarser than a sensor: its quantisation would dominate."""
         sensors = getattr(params, "sensors", None)
-        for channel, signal in (("acceleration", "ChassisAccel"), ("arm_angle", "ArmAngle"),
-                                ("velocity", "ChassisVel")):
+        for channel, name in (("acceleration", "ChassisAccel"), ("arm_angle", "ArmAngle"),
+                              ("velocity", "ChassisVel")):
             quantum = getattr(getattr(sensors, channel, None), "quantum", 0.0) or 0.0
-            lsb = self.protocol.resolution("Sensor_TPDO2", signal)
+            lsb = self.protocol.resolution("Sensor_TPDO2", name)
             if quantum > 0 and lsb > quantum * (1 + 1e-9):
-                raise ValueError(f"{self.protocol.path}: Sensor_TPDO2.{signal} resolution {lsb} "
+                raise ValueError(f"{self.protocol.path}: Sensor_TPDO2.{name} resolution {lsb} "
                                  f"is coarser than the rig's sensors.{channel}.quantum "
                                  f"{quantum}; the frame would dominate the sensor's "
                                  "quantisation: refine the DBC scale")

@@ -90,8 +90,6 @@ def allpass_interpolation(X, omega):
 
     Each entry of u and of conj(v) is realised as +-|x| (a - s)/(a + s), an all-pass whose
     phase at omega is -2 atan(omega/a) (plus pi for the minus sign): any phase is reachable."""
-    import control as ct
-
     U, sv, Vh = np.linalg.svd(np.atleast_2d(X))
     sigma, u, v = sv[0], U[:, 0], Vh[0].conj()
     if omega <= 0 or not np.isfinite(omega):

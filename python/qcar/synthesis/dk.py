@@ -131,8 +131,6 @@ def scale_plant(P, blocks, dfits, ny, nu):
     import control as ct
 
     unc = blocks[:-1]
-    nz = sum(c for _, c in unc)
-    nw = sum(r for r, _ in unc)
     ne, nd = blocks[-1][1], blocks[-1][0]
     left = [dfits[i] for i, (_, c) in enumerate(unc) for _ in range(c)] + [ct.tf(1, 1)] * (ne + ny)
     right = [1 / dfits[i] for i, (r, _) in enumerate(unc) for _ in range(r)] + [ct.tf(1, 1)] * (nd + nu)

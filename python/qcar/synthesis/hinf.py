@@ -111,8 +111,6 @@ def hinf_synthesis(P, nmeas: int, ncon: int, *, rtol: float = 1e-3, backoff: flo
     """H-infinity controller for the generalised plant P (last nmeas outputs are the measurements,
     last ncon inputs the controls): bisection on gamma to relative accuracy rtol, controller at
     backoff * gamma_opt."""
-    import control as ct
-
     _check_ranks(P, nmeas, ncon)
     Pb = _balanced(P)
     steps = 0
