@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import sys
-from pathlib import Path
 
 __all__ = ["add_arguments", "run"]
 
@@ -116,6 +115,7 @@ def cmd_map(args) -> int:
     from qcar.campaign.stability import plot_map, stability_map
     from qcar.cli import parse_masses
     from qcar.mu_cli import parse_range
+    from qcar.outfiles import atomic_write, check_output
 
     p = qcar.Params.from_toml(args.rig) if args.rig else qcar.Params.testrig()
     masses = parse_masses(args.mass)
@@ -125,16 +125,16 @@ def cmd_map(args) -> int:
     for name, v in (("--param-unc", args.param_unc), ("--input-unc", args.input_unc)):
         if not 0 <= v < 1:
             raise CampaignError(f"{name} {v!r}: must be in [0, 1)")
-    out = Path(args.out)
-    if not out.resolve().parent.is_dir():
-        raise CampaignError(f"--out {args.out}: the directory {out.resolve().parent} does not exist")
+    out = check_output(args.out, "--out")           # both files checked before the work, not after
+    check_output(out.with_suffix(".json"), "--out")
     road = qcar.roads.parse_road_spec(args.road, duration=args.duration)
     with connect(args.scheduler, args.workers) as client:
         if not args.quiet:
             print(f"qcar campaign map: Dask dashboard {client.dashboard_link}", file=sys.stderr, flush=True)
         data = stability_map(client, p, masses, ranges, road, args.duration, args.param_unc, args.input_unc,
                              args.R_far, args.tol, args.mu_tol, args.freqs, progress=not args.quiet)
-    out.with_suffix(".json").write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+    with atomic_write(out.with_suffix(".json"), "--out") as fh:
+        fh.write(json.dumps(data, indent=2) + "\n")
     plot_map(data, out)
     print(f"{'m_C [kg]':>9} {'stable down to R':>17} {'unstable at R':>14}")
     for r in data["nonlinear"]:

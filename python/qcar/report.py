@@ -9,13 +9,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 
-def _save(fig, path, option: str = "--plot") -> None:
+def _save(fig, path, option: str = "--plot", dpi: int = 130) -> None:
     """Writes the figure atomically (no half-written PNG on error; the directory must exist)."""
     from qcar.outfiles import atomic_path
 
     try:
         with atomic_path(path, option) as tmp:
-            fig.savefig(tmp, dpi=130, bbox_inches="tight", format=Path(path).suffix.lstrip(".") or "png")
+            fig.savefig(tmp, dpi=dpi, bbox_inches="tight", format=Path(path).suffix.lstrip(".") or "png")
     finally:
         plt.close(fig)
 

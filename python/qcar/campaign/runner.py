@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
 import sys
 import time
 from dataclasses import asdict
@@ -22,6 +21,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from qcar.campaign.spec import Campaign, CampaignError, Chunk, build_roads, chunks, sample_params
+from qcar.outfiles import atomic_path, atomic_write
 
 __all__ = ["connect", "run", "run_chunk", "read_results", "read_campaign", "chunk_path", "METRICS"]
 
@@ -116,17 +116,14 @@ def _write_meta(camp: Campaign, out: Path, n_chunks: int, per_chunk: int) -> Non
     if meta.exists():
         return
     (out / "chunks").mkdir(parents=True, exist_ok=True)
-    tmp = meta.with_suffix(".tmp")
-    tmp.write_text(json.dumps({"campaign": asdict(camp), "digest": camp.digest(), "chunks": n_chunks,
-                               "cases_per_chunk": per_chunk}, indent=2) + "\n", encoding="utf-8")
-    os.replace(tmp, meta)
+    with atomic_write(meta, "campaign.json") as fh:
+        fh.write(json.dumps({"campaign": asdict(camp), "digest": camp.digest(), "chunks": n_chunks,
+                             "cases_per_chunk": per_chunk}, indent=2) + "\n")
 
 
 def _write(out: Path, index: int, table: pa.Table) -> None:
-    path = chunk_path(out, index)
-    tmp = path.with_name(path.name + ".tmp")
-    pq.write_table(table, tmp)
-    os.replace(tmp, path)   # a chunk file is either complete or absent
+    with atomic_path(chunk_path(out, index), "chunk") as tmp:   # a chunk file is complete or absent
+        pq.write_table(table, tmp)
 
 
 def run(camp: Campaign, out, scheduler: str = "local", workers: int = 2, resume: bool = False,

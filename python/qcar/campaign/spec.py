@@ -213,15 +213,18 @@ def _check_runnable(camp: Campaign, where):
     from qcar.params import ParamsError
     from qcar.plant import _check_options
 
-    steps = (("rig", camp.params), ("[masses]/[struts]", lambda: camp.uncertainty().check(camp.params())),
-             ("[run]", lambda: _check_options(camp.params(), camp.Ts, camp.dt, camp.solver, seed=camp.noise_seed)),
+    try:
+        p = camp.params()        # parsed once: every later step checks against the same rig
+    except (ParamsError, ValueError) as e:
+        raise _err(where, f"rig: {e}") from None
+    steps = (("[masses]/[struts]", lambda: camp.uncertainty().check(p)),
+             ("[run]", lambda: _check_options(p, camp.Ts, camp.dt, camp.solver, seed=camp.noise_seed)),
              ("[roads]", lambda: build_roads(camp)))
     for name, step in steps:
         try:
             step()
         except (ParamsError, ValueError) as e:
             raise _err(where, f"{name}: {e}") from None
-    p = camp.params()
     if camp.param_unc > 0 and (len(p.spring.table_compression) or len(p.damper.table_velocity)):
         raise _err(where, "struts with tabulated spring/damper characteristics cannot be sampled yet "
                           "(c_C0, d_C0 are linear rates); use param_unc = 0 or linear characteristics")

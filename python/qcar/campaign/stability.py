@@ -85,13 +85,10 @@ def stability_map(client, p, masses, mu_ranges, road, t_end: float, param_unc: f
             "param_unc": param_unc, "input_unc": input_unc, "nonlinear": nl, "mu": mu}
 
 
-def plot_map(data: dict, path, title: str | None = None) -> None:
+def plot_map(data: dict, path, title: str | None = None, option: str = "--out") -> None:
     """Nonlinear limit over m_C (band: last stable .. first unstable gain) beside the μ boundary
-    (a step per sub-range), with the paper's two simulation statements."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    (a step per sub-range), with the paper's two simulation statements; written atomically."""
+    from qcar.report import _save, plt
 
     fig, ax = plt.subplots(figsize=(7.5, 4.5))
     nl = data["nonlinear"]
@@ -112,5 +109,4 @@ def plot_map(data: dict, path, title: str | None = None) -> None:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="lower right")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path, option, dpi=110)

@@ -4,12 +4,9 @@ from __future__ import annotations
 import numpy as np
 
 
-def plot_check(check, path, title: str = "") -> None:
-    """Upper and lower mu bounds (RS and RP) of a DiscreteMu over frequency [Hz]."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def plot_check(check, path, title: str = "", option: str = "--plot") -> None:
+    """Upper and lower mu bounds (RS and RP) of a DiscreteMu over frequency [Hz], written atomically."""
+    from qcar.report import _save, plt
 
     fig, ax = plt.subplots(figsize=(7, 4))
     for (w, up, lo), name, col in ((check.rs_curve, "RS", "C0"), (check.rp_curve, "RP", "C3")):
@@ -24,5 +21,4 @@ def plot_check(check, path, title: str = "") -> None:
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path, option, dpi=120)
