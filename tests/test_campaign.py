@@ -128,8 +128,14 @@ def _wait_for(cond, proc, timeout=120.0):
 
 def _certificate(path, controller, m_range, param_unc, mu=0.9):
     """A signed certificate with the given claims, in qcar certify's format (the verdict test checks
-    the set membership and counting, not the μ analysis)."""
+    the set membership and counting, not the μ analysis: its proof, one interval, is well-formed but
+    proves nothing -- the campaign reads the claims, the gate checks proofs)."""
+    import numpy as np
     from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+
+    from qcar.robust.mu.intervals import Coverage, Interval
+
+    one = Interval(np.inf, 1.0, mu, np.eye(1), np.eye(1), np.zeros((1, 1)))
 
     R = float(controller.split(":")[1])
     claims = {"tool": "test", "created": "2026-12-15T00:00:00+00:00",
@@ -141,7 +147,8 @@ def _certificate(path, controller, m_range, param_unc, mu=0.9):
               "analysis": {"freqs": 20, "omega_range": list(certificate.OMEGA_RANGE)},
               "safety": certificate.RunConditions(P, None, m_range[0]).safety(),
               "result": {"mu_upper_peak": mu, "mu_lower_peak": mu, "critical_frequency": 36.0,
-                         "robustly_stable": mu < 1}}
+                         "robustly_stable": mu < 1},
+              "proof": certificate.proof_claims(Coverage(upper=mu, intervals=[one])) if mu < 1 else None}
     certificate.save(certificate.sign(claims, Ed25519PrivateKey.generate()), path)
 
 

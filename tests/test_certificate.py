@@ -113,7 +113,7 @@ def test_certified_run_goes_on_the_loop_and_the_summary_says_what_was_verified(c
     summary = json.loads((log / "summary.json").read_text())
     gate = summary["gate"]
     assert gate["checked"] and not gate["no_gate"] and "certified" in gate["note"]
-    assert any("re-verified" in line for line in gate["verified"])
+    assert any("re-verified" in line and "no optimisation" in line for line in gate["verified"])
     assert any("Ed25519" in line for line in gate["verified"])
     # The controller announced the digest, the drive required it and saw it.
     assert summary["plant"]["gate"]["announced_digest"] == gate["announce"]
@@ -244,7 +244,7 @@ def test_a_fifo_a_device_and_a_huge_file_are_refused_without_reading_them(keys, 
     refused(capsys, tmp_path, keys, "/dev/zero", "not a regular file")
     big = tmp_path / "big.json"
     big.write_bytes(b" " * (certificate.MAX_CERT_BYTES + 1))
-    refused(capsys, tmp_path, keys, big, "at most 65536")
+    refused(capsys, tmp_path, keys, big, f"at most {certificate.MAX_CERT_BYTES}")
 
 
 def test_certify_bad_input(keys, tmp_path, capsys):
@@ -269,6 +269,28 @@ def test_certify_bad_input(keys, tmp_path, capsys):
     assert not (tmp_path / "x.json").exists()
     with pytest.raises(certificate.CertificateError, match="no such file"):
         certificate.load(tmp_path / "missing.json")
+
+
+def test_certify_refuses_a_mu_below_one_that_holds_at_the_grid_points_only(keys, tmp_path, capsys,
+                                                                           monkeypatch):
+    """When robstab's interval cover does not close, μ < 1 is only known at the grid points:
+    certify signs nothing (the analysis runs for real; only its guarantee is withdrawn)."""
+    import qcar.robust as R
+
+    real = R.robstab
+
+    def grid_only(*a, **k):
+        res = real(*a, **k)
+        res.coverage, res.guarantee = None, "grid points only"
+        return res
+
+    monkeypatch.setattr(R, "robstab", grid_only)
+    out = tmp_path / "x.json"
+    assert main(["certify", "--controller", "velocity:-3000", "--freqs", "20", "--key",
+                 str(keys / "lab.key"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "holds at the 20 grid frequencies only" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
 
 
 # ------------------------------------------------------------ state-space controllers (issue 10)
@@ -319,7 +341,7 @@ def test_a_certified_state_space_controller_runs_gated_and_a_reformatted_file_is
         gate = summary["gate"]
         claims = json.loads(ss_cert.read_text())["claims"]
         assert any(claims["controller"]["sha256"] in line for line in gate["verified"])
-        assert any("re-verified" in line for line in gate["verified"])
+        assert any("re-verified" in line and "no optimisation" in line for line in gate["verified"])
         # the drive required the announced digest and saw it; no law check for state space
         assert summary["plant"]["gate"]["announced_digest"] == gate["announce"]
         assert summary["plant"]["gate"]["required_digest"] == gate["announce"]
@@ -405,5 +427,116 @@ def test_an_optimistic_state_space_claim_is_re_analysed(ss_cert, keys, tmp_path,
             controller=SS)
     # the proof of a state-space claim cannot be re-run without the controller it names
     claims = json.loads(ss_cert.read_text())["claims"]
-    with pytest.raises(certificate.CertificateError, match="can only be re-run with the controller"):
+    with pytest.raises(certificate.CertificateError, match="can only be checked with the controller"):
         certificate.verify_proof(claims, qcar.Params.testrig(), qcar.controllers.VelocityFeedback(-3000.0))
+
+
+# Issue 11 item 1: the certificate carries its proof -- the intervals that cover the whole
+# frequency axis, each with its D-G scalings -- and the gate checks that proof, not a re-run.
+def _proof_arrays(cert):
+    import base64
+
+    import numpy as np
+
+    pr = cert["claims"]["proof"]
+    shapes = certificate._proof_shapes(pr["n_intervals"], pr["rows"], pr["cols"])
+    return {k: np.frombuffer(base64.b64decode(pr[k]), dtype=d).reshape(s).copy()
+            for k, (d, s) in shapes.items()}
+
+
+def _set_arrays(cert, arrays, n=None):
+    import base64
+
+    pr = cert["claims"]["proof"]
+    if n is not None:
+        pr["n_intervals"] = n
+    for k, a in arrays.items():
+        pr[k] = base64.b64encode(a.tobytes()).decode("ascii")
+
+
+def test_the_proof_covers_the_whole_axis_and_proves_the_claimed_peak(cert_path, rig):
+    cert = json.loads(cert_path.read_text())
+    pr, res = cert["claims"]["proof"], cert["claims"]["result"]
+    a = _proof_arrays(cert)
+    assert pr["n_intervals"] == len(a["omega"]) >= 20 and (pr["rows"], pr["cols"]) == (5, 5)
+    assert math.inf in a["omega"]                                  # the tail interval
+    assert max(a["beta"]) == pytest.approx(res["mu_upper_peak"], rel=1e-12)
+    assert res["mu_lower_peak"] <= res["mu_upper_peak"] < 1
+    out = certificate.verify_proof(cert["claims"], rig)
+    assert out == {"mu_upper": pytest.approx(res["mu_upper_peak"], rel=1e-12),
+                   "n_intervals": pr["n_intervals"]}
+
+
+def test_the_gate_checks_the_stored_proof_without_running_an_optimiser(cert_path, keys, tmp_path,
+                                                                      monkeypatch):
+    """No μ optimisation may run in the gate: mussv, robstab and the sweep are made to fail."""
+    import qcar.robust as R
+    import qcar.robust.analysis as A
+
+    def forbidden(*a, **k):
+        raise AssertionError("the gate ran an optimiser")
+
+    for mod in (R, A):
+        for name in ("robstab", "mussv", "mu_sweep"):
+            if hasattr(mod, name):
+                monkeypatch.setattr(mod, name, forbidden)
+    monkeypatch.setattr(certificate, "_VERIFIED", {})
+    code, log = hil(tmp_path, "velocity:-3000", "60", *gated(keys, cert_path))
+    assert code == 0
+
+
+def _drop_interval(c):
+    a = _proof_arrays(c)
+    keep = [j for j in range(len(a["omega"])) if j != len(a["omega"]) // 2]
+    _set_arrays(c, {k: v[keep] for k, v in a.items()}, len(keep))
+
+
+def _halve_bounds(c):
+    a = _proof_arrays(c)
+    a["beta"] = a["beta"] * 0.5          # claim half the bound with the same scalings
+    _set_arrays(c, a)
+    c["claims"]["proof"]["mu_upper"] *= 0.5
+    c["claims"]["result"]["mu_upper_peak"] *= 0.5
+
+
+def _break_scalings(c):
+    a = _proof_arrays(c)
+    a["D_l"][:, 0, 0] *= 1e3             # D_l no longer pairs with D_r: no longer a similarity
+    _set_arrays(c, a)
+
+
+@pytest.mark.parametrize("edit, controller, says", [
+    (_drop_interval, "velocity:-3000", "are not covered"),
+    (_halve_bounds, "velocity:-3000", "do not prove"),
+    (_break_scalings, "velocity:-3000", "the stored proof does not hold"),
+    (lambda c: c["claims"]["controller"].update(gain=-9000.0, spec="velocity:-9000.0"), "velocity:-9000",
+     "the stored proof does not hold"),
+])
+def test_a_trusted_signer_with_a_wrong_proof_is_refused(cert_path, keys, tmp_path, capsys, monkeypatch,
+                                                        edit, controller, says):
+    monkeypatch.setattr(certificate, "_VERIFIED", {})
+    forged = forge(tmp_path, cert_path, keys, edit, resign="lab.key")
+    refused(capsys, tmp_path, keys, forged, says, controller=controller)
+
+
+@pytest.mark.parametrize("edit, says", [
+    (lambda c: c["claims"].update(proof=None), "claims.proof: missing"),
+    (lambda c: c["claims"]["proof"].update(D_l=c["claims"]["proof"]["D_l"][:-8]),
+     "claims.proof.D_l: must be base64 of"),
+    (lambda c: c["claims"]["proof"].update(n_intervals=10**9), "claims.proof.n_intervals"),
+    (lambda c: c["claims"]["proof"].update(method="trust me"), "claims.proof.method"),
+    (lambda c: _set_arrays(c, {"beta": _proof_arrays(c)["beta"] * math.nan}), "not a finite number"),
+])
+def test_schema_attacks_on_the_proof_are_refused(cert_path, keys, tmp_path, capsys, monkeypatch, edit,
+                                                 says):
+    monkeypatch.setattr(certificate, "_VERIFIED", {})
+    refused(capsys, tmp_path, keys, forge(tmp_path, cert_path, keys, edit, resign="lab.key"), says)
+
+
+def test_a_state_space_certificate_carries_a_unit_circle_proof(ss_cert, rig):
+    from qcar.controllers import parse_controller_spec
+
+    claims = json.loads(ss_cert.read_text())["claims"]
+    assert claims["proof"]["dt"] == 1e-3 and claims["proof"]["n_intervals"] >= 10
+    out = certificate.verify_proof(claims, rig, parse_controller_spec(SS))
+    assert out["mu_upper"] == pytest.approx(claims["result"]["mu_upper_peak"], rel=1e-12)

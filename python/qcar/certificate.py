@@ -17,15 +17,18 @@ assumptions -- and an Ed25519 signature over them (the ``cryptography`` package)
 * ``uncertainty``: the payload range, the spring/damper and actuator-input uncertainty, the LFR;
 * ``analysis``: the frequency grid; ``safety``: the run's watchdog, sensor-loss limit and stop
   ramp (the analysis assumes the drive stops within them);
-* ``result``: the μ bounds and the verdict.
+* ``result``: the μ bounds and the verdict;
+* ``proof``: why the verdict holds between the grid frequencies too -- robstab's cover of the
+  whole frequency axis (the unit circle for a state-space controller) by intervals, each with the
+  D-G scalings that prove its μ bound (:func:`proof_claims`).
 
 :func:`check` refuses, with the reason, anything that is not exactly covered: a file that is not
 a regular file of bounded size, a schema violation (types, sizes, finite numbers), a signature
 by a key the rig does not trust, claims about another rig, controller, Ts or safety options, an
 uncertainty smaller than the rig's required minimum (:class:`Policy`), a mass outside the range,
-μ >= 1 -- and then re-verifies the proof itself (:func:`verify_proof`: today by re-running the
-analysis; issue 11's ``qcar.robust.check_certificate`` of the stored μ scalings will replace
-that one function).
+μ >= 1 -- and then re-verifies the proof itself (:func:`verify_proof`): the stored scalings are
+checked on the closed loop rebuilt from the claims by ``qcar.robust.check_certificate``, with no
+optimisation, so the gate trusts neither the producer's numbers nor its optimiser.
 """
 from __future__ import annotations
 
@@ -43,10 +46,12 @@ from pathlib import Path
 __all__ = ["CertificateError", "FORMAT", "Policy", "RunConditions", "rig_digest", "claims_digest",
            "analyse", "certify", "sign", "save", "load", "check", "verify_proof", "keygen",
            "load_public_key", "load_private_key", "key_id", "LOOP_DELAY", "SAMPLED_DATA_LOOP",
-           "controller_digest", "controller_claims"]
+           "controller_digest", "controller_claims", "proof_claims"]
 
-FORMAT = "qcar-mu-certificate/2"
-MAX_CERT_BYTES = 64 * 1024          # a certificate is ~2 kB; a bigger file is refused unread
+FORMAT = "qcar-mu-certificate/3"
+# The proof dominates the size: ~1.6 kB per frequency interval for the reduced LFR's 5x5 structure
+# (~0.5 MB for velocity feedback), ~13 kB per interval for the paper LFR's 21x21. Bigger: refused unread.
+MAX_CERT_BYTES = 32 * 1024 * 1024
 MAX_KEY_BYTES = 16 * 1024
 LOOP_DELAY = {"model": "qcar.linear.loop_delay_model", "delay_Ts": 1.5, "pade_order": 1}
 # The loop a state-space controller is analysed on, as the runtime runs it: the set-point held
@@ -283,34 +288,53 @@ def omega_range(kind: str, Ts: float) -> list:
     return [float(w) for w in discrete_omega(Ts, 2)]
 
 
-def analyse(p, controller, uncertainty: dict, Ts: float, freqs: int) -> dict:
-    """The robust-stability analysis the claims describe (the one both certify and the gate run)
-    over the uncertainty at sample time ``Ts``. Velocity feedback F_act = R z_C_dot: the paper's
-    continuous loop with the 1.5 Ts Padé delay (LOOP_DELAY). A state-space controller: the
-    sampled-data loop (SAMPLED_DATA_LOOP), μ on the unit circle."""
-    import numpy as np
-
+def _model(p, ctrl, uncertainty: dict, Ts: float):
+    """The plant LFR and the closed loop the claims describe (the one certify analyses and the
+    gate re-checks the proof on). Velocity feedback F_act = R z_C_dot: the paper's continuous
+    loop with the 1.5 Ts Padé delay (LOOP_DELAY). A state-space controller: the sampled-data
+    loop (SAMPLED_DATA_LOOP), μ on the unit circle."""
     from qcar import uncertainty as U
 
-    ctrl = _as_controller(controller)
-    kind = controller_claims(ctrl)["kind"]
     spec = U.UncertaintySpec(m_range=tuple(uncertainty["mass_range"]),
                              eta_c=uncertainty["param_unc"], eta_d=uncertainty["param_unc"],
                              input_unc=uncertainty["input_unc"])
-    if kind == "velocity":
-        omega = np.geomspace(*OMEGA_RANGE, freqs)
+    spec.check(p)
+    if controller_claims(ctrl)["kind"] == "velocity":
         plant = U.plant_lfr(p, spec, uncertainty["lfr"], order=uncertainty["order"])
-        a = U.analyse(p, spec, ctrl.R, plant=plant, omega=omega, Ts=Ts,
-                      pade_order=LOOP_DELAY["pade_order"])
+        loop = U.rs_setup(p, plant, spec, ctrl.R, Ts=Ts, pade_order=LOOP_DELAY["pade_order"])
     else:
-        omega = U.discrete_omega(Ts, freqs)
         plant = U.controller_plant(p, spec, ctrl, uncertainty["lfr"], order=uncertainty["order"])
-        a = U.analyse_controller(p, spec, ctrl, plant=plant, omega=omega, Ts=Ts,
-                                 pade_order=SAMPLED_DATA_LOOP["physical_delay_pade_order"])
+        loop = U.discrete_closed_loop(p, plant, spec, ctrl, Ts, SAMPLED_DATA_LOOP["physical_delay_pade_order"])
+    return spec, plant, loop
+
+
+def analyse(p, controller, uncertainty: dict, Ts: float, freqs: int) -> tuple[dict, dict | None]:
+    """The robust-stability analysis the claims describe, over the uncertainty at sample time
+    ``Ts``: (claims.result, claims.proof). The proof is robstab's cover of the whole frequency
+    axis (unit circle) by intervals with their D-G scalings; None when μ is not below 1.
+    CertificateError when μ < 1 only at the grid points (the cover did not close)."""
+    import numpy as np
+
+    from qcar import uncertainty as U
+    from qcar.robust import robstab
+
+    ctrl = _as_controller(controller)
+    kind = controller_claims(ctrl)["kind"]
+    spec, plant, loop = _model(p, ctrl, uncertainty, Ts)
+    omega = np.geomspace(*OMEGA_RANGE, freqs) if kind == "velocity" else U.discrete_omega(Ts, freqs)
+    res = robstab(loop, omega)
+    a = U.mu_analysis(p, spec, plant, omega, res)
     fin = lambda v: float(v) if math.isfinite(v) else None   # noqa: E731
-    return {"mu_upper_peak": fin(a.mu_upper_peak), "mu_lower_peak": fin(a.mu_lower_peak),
-            "critical_frequency": fin(a.critical_frequency),
-            "robustly_stable": bool(a.robustly_stable)}
+    result = {"mu_upper_peak": fin(a.mu_upper_peak), "mu_lower_peak": fin(a.mu_lower_peak),
+              "critical_frequency": fin(a.critical_frequency),
+              "robustly_stable": bool(a.robustly_stable)}
+    if not a.robustly_stable:
+        return result, None
+    if res.coverage is None or res.guarantee != "whole frequency axis":
+        raise CertificateError(f"μ upper peak {a.mu_upper_peak:.4g} < 1 holds at the {freqs} grid "
+                               f"frequencies only (guarantee: {res.guarantee}); not certified: try "
+                               "more --freqs")
+    return result, proof_claims(res.coverage)
 
 
 def _check_sample_time(ctrl, Ts: float, name: str) -> str | None:
@@ -352,8 +376,10 @@ def certify(p, rig_source: str, controller, uncertainty: dict, Ts: float, freqs:
                         "lfr": uncertainty["lfr"], "order": int(uncertainty["order"])},
         "analysis": {"freqs": int(freqs), "omega_range": omega_range(kind, float(Ts))},
         "safety": dict(safety),
-        "result": analyse(p, ctrl, uncertainty, float(Ts), int(freqs)),
     }
+    claims["result"], claims["proof"] = analyse(p, ctrl, uncertainty, float(Ts), int(freqs))
+    if claims["proof"] is not None:
+        verify_proof(claims, p, ctrl)       # what the gate will check, checked before signing
     return sign(claims, key)
 
 
@@ -422,7 +448,8 @@ def _check_schema(cert, where: str) -> dict:
     _text(sig["key_id"], f"{where}: signature.key_id", 16)
     _text(sig["value"], f"{where}: signature.value", 100)
     c = _table(cert["claims"], f"{where}: claims", {"tool", "created", "rig", "controller", "loop",
-                                                    "uncertainty", "analysis", "safety", "result"})
+                                                    "uncertainty", "analysis", "safety", "result",
+                                                    "proof"})
     _text(c["tool"], "claims.tool")
     _text(c["created"], "claims.created")
     rig = _table(c["rig"], "claims.rig", {"source", "params_sha256"})
@@ -462,6 +489,7 @@ def _check_schema(cert, where: str) -> dict:
     if not isinstance(res["robustly_stable"], bool):
         raise CertificateError(f"claims.result.robustly_stable = {res['robustly_stable']!r}: "
                                "must be true or false")
+    _check_proof_schema(c["proof"], res["robustly_stable"])
     return c
 
 
@@ -584,54 +612,136 @@ def _controller_coverage(cc: dict, run: RunConditions) -> list[str]:
     return why
 
 
-_VERIFIED: dict[bytes, dict] = {}   # analysis inputs -> re-computed result, for this process
+# ---------------------------------------------------------------------------- the proof
+
+PROOF_METHOD = "qcar.robust.check_certificate: frequency intervals, each with D-G scalings"
+MAX_INTERVALS = 20_000
+MAX_CHANNELS = 64
 
 
-def _analysis_key(claims: dict) -> bytes:
-    """What the analysis depends on (the rig's digest was compared with the run's before)."""
-    inputs = {k: claims[k] for k in ("controller", "loop", "uncertainty", "analysis")}
-    inputs["rig"] = claims["rig"]["params_sha256"]
-    return claims_digest(inputs)
+def _proof_shapes(n: int, rows: int, cols: int) -> dict:
+    """name -> (dtype, shape) of the arrays of claims.proof (M is rows x cols)."""
+    return {"omega": ("<f8", (n,)), "radius": ("<f8", (n,)), "beta": ("<f8", (n,)),
+            "D_l": ("<c16", (n, rows, rows)), "D_r": ("<c16", (n, cols, cols)),
+            "G": ("<c16", (n, cols, rows))}
+
+
+def proof_claims(coverage) -> dict:
+    """claims.proof of a robstab cover (qcar.robust.mu.intervals.Coverage): its intervals'
+    centres, radii, bounds and D-G scalings as raw little-endian arrays in base64. No pickle and
+    no compression: the reader knows every array's byte count from n, rows and cols before it
+    decodes one byte, and the values are exactly the ones the producer proved with."""
+    import numpy as np
+
+    ivs = coverage.intervals
+    rows, cols = np.shape(ivs[0].D_l)[0], np.shape(ivs[0].D_r)[0]
+    out = {"method": PROOF_METHOD, "mu_upper": float(coverage.upper), "dt": float(coverage.dt),
+           "n_intervals": len(ivs), "rows": int(rows), "cols": int(cols)}
+    for name, (dtype, shape) in _proof_shapes(len(ivs), rows, cols).items():
+        a = np.array([getattr(iv, name) for iv in ivs], dtype=dtype).reshape(shape)
+        out[name] = base64.b64encode(a.tobytes()).decode("ascii")
+    return out
+
+
+def _check_proof_schema(proof, robustly_stable: bool) -> None:
+    if proof is None:
+        if robustly_stable:
+            raise CertificateError("claims.proof: missing; a robustly stable claim must carry the "
+                                   "proof (re-run `qcar certify`)")
+        return
+    shapes = _proof_shapes(0, 0, 0)
+    proof = _table(proof, "claims.proof", {"method", "mu_upper", "dt", "n_intervals", "rows", "cols"}
+                   | set(shapes))
+    if proof["method"] != PROOF_METHOD:
+        raise CertificateError(f"claims.proof.method {proof['method']!r}: this qcar checks {PROOF_METHOD!r}")
+    _number(proof["mu_upper"], "claims.proof.mu_upper", 0.0, 1e12)
+    _number(proof["dt"], "claims.proof.dt", 0.0, 1.0)
+    n = _integer(proof["n_intervals"], "claims.proof.n_intervals", 1, MAX_INTERVALS)
+    rows = _integer(proof["rows"], "claims.proof.rows", 1, MAX_CHANNELS)
+    cols = _integer(proof["cols"], "claims.proof.cols", 1, MAX_CHANNELS)
+    import numpy as np
+
+    for name, (dtype, shape) in _proof_shapes(n, rows, cols).items():
+        nbytes = int(np.prod(shape)) * np.dtype(dtype).itemsize
+        v = proof[name]
+        if not isinstance(v, str) or len(v) != 4 * -(-nbytes // 3):
+            raise CertificateError(f"claims.proof.{name}: must be base64 of {nbytes} bytes "
+                                   f"({dtype} {shape})")
+
+
+def _proof_coverage(proof):
+    """The Coverage that claims.proof describes (its schema checked), every number finite
+    (omega may be +inf: the tail interval)."""
+    import numpy as np
+
+    from qcar.robust.mu.intervals import Coverage, Interval
+
+    a = {}
+    for name, (dtype, shape) in _proof_shapes(proof["n_intervals"], proof["rows"], proof["cols"]).items():
+        try:
+            raw = base64.b64decode(proof[name], validate=True)
+            a[name] = np.frombuffer(raw, dtype=dtype).reshape(shape)
+        except ValueError:
+            raise CertificateError(f"claims.proof.{name}: not base64 of {dtype} {shape}") from None
+        finite = np.isfinite(a[name]) | ((a[name] == np.inf) if name == "omega" else False)
+        if not finite.all():
+            raise CertificateError(f"claims.proof.{name}: holds a value that is not a finite number")
+    intervals = [Interval(float(w), float(r), float(b), Dl, Dr, G) for w, r, b, Dl, Dr, G in
+                 zip(a["omega"], a["radius"], a["beta"], a["D_l"], a["D_r"], a["G"])]
+    return Coverage(upper=float(proof["mu_upper"]), intervals=intervals, dt=float(proof["dt"]))
+
+
+_VERIFIED: dict[bytes, dict] = {}   # what was verified -> its outcome, for this process
 
 
 def verify_proof(claims: dict, params, controller=None) -> dict:
-    """Re-verify the claimed proof; returns the re-computed result or CertificateError.
+    """Re-verify the claimed proof without trusting its producer; returns what it proves
+    (``mu_upper``: the largest interval bound, ``n_intervals``) or raises CertificateError.
 
-    Today by re-running the analysis the claims describe (memoised per process by the
-    analysis inputs: a process runs one analysis once). The claims name a state-space controller
-    by its digest only, so ``controller`` (the one that will run) must be given for that kind and
-    match the digest. Issue 11's check of the stored μ scalings
-    (``qcar.robust.check_certificate``) replaces the body of this one function.
+    The stored intervals and D-G scalings are checked on the closed loop rebuilt from the claims
+    (:func:`qcar.robust.check_certificate`: a matrix inequality and a few norms per interval, no
+    optimisation): each interval's scalings prove its bound, the intervals cover the whole
+    frequency axis (the unit circle for a state-space controller), and the claimed μ peak is no
+    smaller than the largest bound proved. The claims name a state-space controller by its digest
+    only, so ``controller`` (the one that will run) must be given for that kind and match it.
     """
+    from types import SimpleNamespace
+
     from qcar.controllers import DiscreteStateSpace, VelocityFeedback
+    from qcar.robust import check_certificate
 
     cc = claims["controller"]
     if cc["kind"] == "velocity":
         controller = VelocityFeedback(cc["gain"])
     elif not (isinstance(controller, DiscreteStateSpace)
               and controller_digest(controller) == cc["sha256"]):
-        raise CertificateError(f"the proof about {cc['spec']!r} can only be re-run with the "
+        raise CertificateError(f"the proof about {cc['spec']!r} can only be checked with the "
                                f"controller whose sha256 is {cc['sha256']}")
-    digest = _analysis_key(claims)
-    result = _VERIFIED.get(digest)
-    if result is None:
-        result = analyse(params, controller, claims["uncertainty"],
-                         claims["loop"]["Ts"], claims["analysis"]["freqs"])
-        _VERIFIED[digest] = result
-    mu, claimed = result["mu_upper_peak"], claims["result"]["mu_upper_peak"]
-    if mu is None or mu >= 1.0 or not result["robustly_stable"]:
-        shown = "infinite" if mu is None else f"{mu:.4g}"
-        raise CertificateError(f"re-running the analysis gives μ upper peak {shown} >= 1 "
-                               f"(the certificate claims {claimed}): not proved")
-    if claimed is None or mu > claimed * (1 + 1e-6) + 1e-9:
-        raise CertificateError(f"re-running the analysis gives μ upper peak {mu:.6g}, above the "
-                               f"claimed {claimed}: the claims do not hold")
-    return result
+    claimed = claims["result"]["mu_upper_peak"]
+    if claims.get("proof") is None or claimed is None:
+        raise CertificateError("the certificate carries no proof (μ is not claimed below 1)")
+    key = claims_digest({"claims": claims, "rig": rig_digest(params)})
+    if key in _VERIFIED:
+        return _VERIFIED[key]
+    _, _, loop = _model(params, controller, claims["uncertainty"], claims["loop"]["Ts"])
+    chk = check_certificate(SimpleNamespace(coverage=_proof_coverage(claims["proof"]), lower=None), loop)
+    if not chk.ok:
+        more = f" (and {len(chk.problems) - 1} more)" if len(chk.problems) > 1 else ""
+        raise CertificateError(f"the stored proof does not hold for this rig and controller: "
+                               f"{chk.problems[0]}{more}")
+    if chk.upper >= 1.0:
+        raise CertificateError(f"the stored proof proves μ <= {chk.upper:.6g} only (>= 1): not proved")
+    if chk.upper > claimed * (1 + 1e-9):
+        raise CertificateError(f"the stored proof proves μ <= {chk.upper:.6g}, above the claimed "
+                               f"{claimed}: the claims do not hold")
+    _VERIFIED[key] = {"mu_upper": chk.upper, "n_intervals": chk.n_intervals}
+    return _VERIFIED[key]
 
 
 def check(path, run: RunConditions, policy: Policy) -> dict:
     """The claims of the certificate at ``path`` if it is signed by a trusted key, covers ``run``
-    under ``policy`` and its proof re-verifies; otherwise CertificateError saying why."""
+    under ``policy`` and its proof re-verifies (plus ``signed_by``, the key id, and
+    ``proof_checked``, what :func:`verify_proof` proved); otherwise CertificateError saying why."""
     cert = load(path)
     signer = _verify_signature(cert, policy.keys, str(path))
     claims = cert["claims"]
@@ -639,7 +749,7 @@ def check(path, run: RunConditions, policy: Policy) -> dict:
     if why:
         raise CertificateError(f"{path}: " + "; ".join(why))
     try:
-        verify_proof(claims, run.params, run.controller)
+        proved = verify_proof(claims, run.params, run.controller)
     except CertificateError as exc:
         raise CertificateError(f"{path}: {exc}") from None
-    return dict(claims, signed_by=signer)
+    return dict(claims, signed_by=signer, proof_checked=proved)

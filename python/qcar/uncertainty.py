@@ -746,10 +746,11 @@ def analyse(p: Params, spec: UncertaintySpec, R, kind: str = "paper", omega=None
     cl = rs_setup(p, plant, spec, R, Ts=Ts, pade_order=pade_order)
     omega = DEFAULT_OMEGA if omega is None else np.asarray(omega, float)
     res = robstab(cl, omega, fixed=fixed, progress=progress, **sweep_kw)
-    return _mu_analysis(p, spec, plant, omega, res)
+    return mu_analysis(p, spec, plant, omega, res)
 
 
-def _mu_analysis(p, spec, plant, omega, res) -> MuAnalysis:
+def mu_analysis(p, spec, plant, omega, res) -> MuAnalysis:
+    """The MuAnalysis (μ peaks, worst parameters in engineering units) of robstab's result."""
     sw = res.sweep
     sizes = {**plant.sizes, **_act_sizes(spec)}
     if sw is None:  # nominally unstable: mu is infinite at delta = 0
@@ -885,7 +886,7 @@ def analyse_controller(p: Params, spec: UncertaintySpec, ctrl, kind: str = "redu
     cl = discrete_closed_loop(p, plant, spec, ctrl, Ts, pade_order)
     omega = discrete_omega(Ts) if omega is None else np.asarray(omega, float)
     res = robstab(cl, omega, fixed=fixed, progress=progress, **sweep_kw)
-    return _mu_analysis(p, spec, plant, omega, res)
+    return mu_analysis(p, spec, plant, omega, res)
 
 
 def exact_discrete_loop(p: Params, plant: PlantLFR, spec: UncertaintySpec, ctrl, values: dict, Ts: float = 1e-3,

@@ -49,10 +49,11 @@ def mu_limit(p, m_range, param_unc: float, input_unc: float, R_far: float = -200
     import numpy as np
 
     from qcar import uncertainty as U
+    from qcar.certificate import OMEGA_RANGE
 
     spec = U.UncertaintySpec(m_range=tuple(m_range), eta_c=param_unc, eta_d=param_unc, input_unc=input_unc)
     plant = U.plant_lfr(p, spec, lfr)
-    omega = np.geomspace(1.0, 3000.0, freqs)
+    omega = np.geomspace(*OMEGA_RANGE, freqs)        # the grid qcar mu and qcar certify use
     peaks = {}
 
     def stable(R):

@@ -71,12 +71,14 @@ def decide(certificate: str | Path | None, no_gate: bool, run=None, rig_path=Non
                 f"uncertainty m_C [{unc['mass_range'][0]:g}, {unc['mass_range'][1]:g}] kg, "
                 f"param_unc {unc['param_unc']:g}, input_unc {unc['input_unc']:g} (rig minimum "
                 f"met)",
-                "proof re-verified by re-running the analysis: μ upper peak < 1")
+                f"proof re-verified: the D-G scalings of {claims['proof_checked']['n_intervals']} "
+                f"frequency intervals checked on the closed loop rebuilt from the claims (no "
+                f"optimisation), covering the whole axis: μ <= {claims['proof_checked']['mu_upper']:.6g} < 1")
     return GateDecision(True, False, str(certificate),
                         f"certified: mu upper peak {res['mu_upper_peak']:.4f} < 1 for m_C in "
                         f"[{unc['mass_range'][0]:g}, {unc['mass_range'][1]:g}] kg",
                         announce=claims_digest({k: v for k, v in claims.items()
-                                                if k != "signed_by"})[:8],
+                                                if k not in ("signed_by", "proof_checked")})[:8],
                         verified=verified, gain=claims["controller"].get("gain"))
 
 
