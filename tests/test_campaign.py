@@ -206,6 +206,15 @@ def test_map_command_writes_figure_and_data(tmp_path, capsys):
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.parametrize("out, says", [("missing/map.png", "does not exist"), (".", "is a directory")])
+def test_map_refuses_a_bad_out_before_any_work(tmp_path, capsys, out, says):
+    assert main(["campaign", "map", "--out", str(tmp_path / out), "--mass", "45", "--mu-ranges", "",
+                 "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("qcar campaign: error: --out ") and says in err and "\n" not in err
+    assert list(tmp_path.iterdir()) == []
+
+
 @pytest.mark.parametrize("over, message", [
     ({"struts": {"samples": -1}}, "[struts] samples = -1: must be in [0, 1e+07]"),
     ({"struts": {"param_unc": 1.0}}, "[struts] param_unc = 1.0: must be in [0, 1)"),
