@@ -85,22 +85,41 @@ def test_committed_controller_carries_its_design_point_and_provenance():
     assert prov["mu_rs_upper"] < 1 and prov["mu_rp_upper"] < 1
 
 
+def _h2(sys) -> float:
+    """The discrete H2 norm: the RMS response to unit white noise per sample."""
+    from scipy import linalg
+
+    A, B, C, D = (np.asarray(M, float) for M in (sys.A, sys.B, sys.C, sys.D))
+    P = linalg.solve_discrete_lyapunov(A, B @ B.T)
+    return float(np.sqrt((C @ P @ C.T + D @ D.T)[0, 0]))
+
+
 def test_committed_controller_has_zero_dc_gain_and_no_static_force_off_design():
     """The wash-out in the controller (rig.py): K(z = 1) = 0 from every input, so neither a
     trim offset nor a sensor bias gives a static force and the velocity is not integrated;
     on the nonlinear rig at 45 and 125 kg (the design point is 85 kg) on a flat road the mean
-    command after 2 s is below 0.5 N (what remains is the sensors' noise through the controller,
-    about 1 N rms; the first session's controller held 358 N at 45 kg)."""
+    command after 2 s is below 0.5 N (the first session's controller held 358 N at 45 kg).
+    What remains is the sensors' noise through the controller: the command's spread equals the
+    H2 prediction (noise and quantisation of each sensor, white per sample) within 5 %. The
+    controller needs phase lead against the 20 ms actuator to meet the 45 kg criterion, so that
+    spread is ~8 N on the command (docs/synthesis.md section 7); the actuator's lag filters it to
+    below 3 N of applied force."""
     c = _ctrl()["controller"]
     A, B, C, D = (np.asarray(c[k], float) for k in "ABCD")
     dc = C @ np.linalg.solve(np.eye(A.shape[0]) - A, B) + D
     assert np.max(np.abs(dc)) < 1e-6 * np.max(np.abs(D))
     assert np.max(np.abs(np.linalg.eigvals(A))) < 1.0
     p = qcar.Params.testrig()
+    K = ct.ss(A, B, C, D, c["Ts"])
+    sens = [getattr(p.sensors, SENSOR_OF[s]) for s in MEAS]
+    noise = math.hypot(*(_h2(K[0, i]) * math.hypot(s.noise_std, s.quantum / math.sqrt(12)) for i, s in enumerate(sens)))
     for m in (45.0, 125.0):
         r = qcar.simulate(p, m, qcar.roads.Road.flat(5.0), str(CTRL), t_end=5.0)
-        F = r.signals["F_cmd"][r.t >= 2.0]
-        assert abs(np.mean(F)) < 0.5 and np.std(F) < 3.0, m
+        late = r.t >= 2.0
+        F = r.signals["F_cmd"][late]
+        assert abs(np.mean(F)) < 0.5, m
+        assert np.std(F) == pytest.approx(noise, rel=0.05), m
+        assert np.std(r.signals["F_act"][late]) < 3.0, m
 
 
 def test_committed_controller_is_stable_on_the_exact_sampled_data_loop_at_the_corners():
@@ -169,28 +188,63 @@ def rig_check_result():
     return rig_check(qcar.Params.testrig(), str(CTRL))
 
 
-def test_committed_controller_passes_the_rig_check_except_45_kg_acceleration(rig_check_result):
+def test_committed_controller_passes_every_rig_check_criterion(rig_check_result):
     """Issue 10's nonlinear check (compare.rig_check: C++ rig with eq. 8 friction, 10 s of ISO
-    8608 C at 10 m/s, seeds 1-3, 45/85/125 kg; +-40 % strut corners): every criterion passes
-    except RMS acceleration <= 0.8 x passive, which fails at 45 kg only (docs/synthesis.md: what
-    bounds it there, tests/test_synthesis_bound.py); at 85 and 125 kg every per-mass criterion,
-    including at least 20 % below passive and below velocity:-3000, passes."""
+    8608 C at 10 m/s, seeds 1-3, 45/85/125 kg; +-40 % strut corners): every criterion passes,
+    at every mass -- RMS acceleration at least 20 % below passive (45 kg included) and below
+    velocity:-3000, travel and dynamic tyre load at most 1.1 x passive, the command inside the
+    force limit, every run settled."""
     chk = rig_check_result
-    failed = {k: v[3] for k, v in chk.criteria.items() if not v[0]}
-    assert failed == {"RMS acceleration / passive": "at 45 kg"}, "\n".join(chk.lines())
-    for m in (85.0, 125.0):
+    assert chk.passed, "\n".join(chk.lines())
+    for m in (45.0, 85.0, 125.0):
         assert all(ok for ok, _, _ in chk.per_mass[m].values()), (m, chk.per_mass[m])
-    assert [k for k, (ok, _, _) in chk.per_mass[45.0].items() if not ok] == ["acc/passive"]
+    assert chk.per_mass[45.0]["acc/passive"][1] <= 0.8
 
 
-def test_the_45_kg_gap_is_the_strut_friction():
-    """The same controller on the same roads with the strut friction switched off reaches
-    the 20 % at 45 kg (against the frictionless passive rig): eq. (8) friction, not the linear
-    design, is what the 45 kg figure lacks."""
+def _old_shape_weights():
+    """The committed weights with the previous sessions' frequency shapes: acceleration relaxed
+    above 10 Hz (0.5 -> 0.25 at 10 Hz -> 0.02) and force expensive above 8 Hz (0.0004 -> 0.002
+    at 8 Hz -> 0.05), every level as now."""
+    import dataclasses
+
+    from qcar.synthesis.weights import Weight
+
+    W = load_weights()
+    errors = dict(W.errors, acceleration=Weight(0.5, 0.02, 10.0, 0.25, 1), force=Weight(0.0004, 0.05, 8.0, 0.002, 1))
+    return dataclasses.replace(W, errors=errors)
+
+
+def test_the_old_weight_shapes_not_the_friction_missed_45_kg():
+    """docs/synthesis.md section 7: the same nominal H-infinity K step with the old frequency shapes
+    (acceleration relaxed above 10 Hz, force expensive above 8 Hz) misses the 20 % at 45 kg on
+    the rig with eq. 8 friction, while the committed flat weights meet it (test above): the
+    shapes told the design to ignore the band above 8 Hz where most of the 45 kg acceleration lies."""
+    from qcar.compare import compare
+    from qcar.controllers import DiscreteStateSpace
+    from qcar.synthesis.design import synthesise
+
+    p = qcar.Params.testrig()
+    r = synthesise(p, SPEC, _old_shape_weights(), method="hinf", check=False)
+    Kd = r.Kd
+    old = DiscreteStateSpace(A=np.asarray(Kd.A), B=np.asarray(Kd.B), C=np.asarray(Kd.C), D=np.asarray(Kd.D),
+                             Ts=0.001, inputs=MEAS, source="old-shape-weights")
+    c = compare(p, ["passive", old, str(CTRL)], [45.0], ["iso8608:C"], (1, 2, 3), keep_signals=False)
+    ratio = {name: c.row(name, 45.0, "iso8608:C")["rms_acc_vs_passive"] for name in c.controllers[1:]}
+    assert ratio["old-shape-weights"] > 0.9 and ratio[str(CTRL)] <= 0.8, ratio
+
+
+def test_the_strut_friction_still_costs_most_of_the_45_kg_acceleration():
+    """With the strut friction switched off (same roads, seeds; against the frictionless passive
+    rig) the same controller reaches far lower RMS acceleration at 45 kg than with eq. 8 friction:
+    the friction remains the largest single term there, the flat weights only stopped the design
+    from giving the band it acts in away."""
     from qcar.compare import compare
 
-    p = qcar.Params.testrig().replace(**{"friction.model": "none"})
-    c = compare(p, ["passive", str(CTRL)], [45.0], ["iso8608:C"], (1, 2, 3), keep_signals=False)
-    r = c.row(c.controllers[1], 45.0, "iso8608:C")
-    assert r["rms_acc_vs_passive"] <= 0.8
-    assert r["rms_travel_vs_passive"] <= 1.1 and r["rms_tyre_vs_passive"] <= 1.1
+    ratios = []
+    for model in ("none", "stribeck"):
+        p = qcar.Params.testrig().replace(**{"friction.model": model})
+        c = compare(p, ["passive", str(CTRL)], [45.0], ["iso8608:C"], (1, 2, 3), keep_signals=False)
+        r = c.row(c.controllers[1], 45.0, "iso8608:C")
+        assert r["rms_travel_vs_passive"] <= 1.1 and r["rms_tyre_vs_passive"] <= 1.1
+        ratios.append(r["rms_acc_vs_passive"])
+    assert ratios[0] < 0.65 < 0.7 < ratios[1] <= 0.8, ratios
