@@ -113,11 +113,14 @@ def test_default_weights_load():
 @pytest.mark.parametrize("old, new, msg", [
     ("corner = 0.1 ", "", "road.*needs 'corner'"),
     ("[noise.phi]\ngain = 0.0004", "[noise.phi]\ngain = -0.0004", "noise.phi.gain = -0.0004: must be a finite number > 0"),
-    ("mag = 0.225", "mag = 0.7", "errors.acceleration.mag = 0.7: must lie strictly between dc = 0.45 and hf = 0.018"),
+    # the default acceleration and force weights are constants: the shape cases make them shapes
+    ("gain = 0.5\n", "dc = 0.45\nfreq = 10.0\nmag = 0.7\nhf = 0.018\n",
+     "errors.acceleration.mag = 0.7: must lie strictly between dc = 0.45 and hf = 0.018"),
     ("[errors.travel]", "[errors.comfort]\ngain = 1\n[errors.travel]", r"unknown \[errors\] entr"),
-    ("hf = 0.045", "hf = 0.045\norder = 3", "errors.force.order = 3: allowed are 1, 2"),
+    ("what it does there\ngain = 0.001", "what it does there\ndc = 0.0004\nfreq = 8.0\nmag = 0.002\nhf = 0.045\norder = 3",
+     "errors.force.order = 3: allowed are 1, 2"),
     ("[errors.travel]", "[extra]\n[errors.travel]", r"unknown section\(s\) \['extra'\]"),
-    ("freq = 8.0", "", r"errors.force: lacks \['freq'\]"),
+    ("what it does there\ngain = 0.001", "what it does there\ndc = 0.0004\nmag = 0.002\nhf = 0.045", r"errors.force: lacks \['freq'\]"),
 ])
 def test_bad_weights_name_the_field(tmp_path, old, new, msg):
     text = DEFAULT_WEIGHTS_FILE.read_text()
