@@ -167,16 +167,17 @@ def test_synth_out_must_be_toml_in_an_existing_directory(tmp_path, capsys):
 @pytest.mark.skipif(not os.environ.get("QCAR_SLOW_TESTS"),
                     reason="a real qcar synth run costs 2-3 min (set QCAR_SLOW_TESTS=1)")
 def test_synth_hinf_run_writes_a_loadable_controller_and_the_json_keys(tmp_path, capsys):
-    """A short real run (one H-infinity step, fixed order, a coarse sampled-data check)."""
+    """A short real run (one H-infinity step, fixed order, a coarse sampled-data check). --order sets
+    K's order; the exported controller has the measurements' wash-out (rig.py) on top: 8 + 2."""
     out = tmp_path / "k.toml"
     assert main(["synth", "--method", "hinf", "--order", "8", "--freqs", "24", "--out", str(out), "--json"]) == 0
     o = json.loads(capsys.readouterr().out)
-    assert set(o) == {"method", "mu_rp_peak", "mu_rs_peak", "iterations", "order", "Ts", "out"}
-    assert o["method"] == "hinf" and o["order"] == 8 and o["Ts"] == 0.001 and o["out"] == str(out)
+    assert set(o) == {"method", "mu_rp_peak", "mu_rs_peak", "iterations", "order", "Ts", "out", "skew"}
+    assert o["method"] == "hinf" and o["skew"] is False and o["order"] == 10 and o["Ts"] == 0.001 and o["out"] == str(out)
     assert len(o["iterations"]) == 1 and set(o["iterations"][0]) == {"gamma", "mu_upper"}
     assert 0 < o["mu_rs_peak"] < 1  # the nominal H-infinity design is already robustly stable
     data = tomllib.loads(out.read_text())
-    assert np.asarray(data["controller"]["A"]).shape == (8, 8)
+    assert np.asarray(data["controller"]["A"]).shape == (10, 10)   # K' of order 8 times the 2-state wash-out
     assert data["provenance"]["mu_rs_upper"] == pytest.approx(o["mu_rs_peak"])
     assert math.isfinite(o["mu_rp_peak"])
 
