@@ -334,12 +334,13 @@ def _cover_skew(A, B, C, D, blk, fixed_mask, g0, dt, omega, upper, tries=8):
     proof applies).  g starts at the sweep's skew peak g0 (plus 2 _COVER_RTOL) and grows while
     the proof needs a level above 1.  Seeded with one batched mussv on part of the sweep's grid
     (omega, with the sweep's skew bounds upper)."""
-    g = max(g0, 1e-300) * (1 + 2 * _COVER_RTOL)
     target = 1 / (1 + _COVER_RTOL)
     # seeds: every 4th grid point and the 8 highest (the gap filling places the rest)
     omega, top = np.asarray(omega, float), np.argsort(-np.nan_to_num(np.asarray(upper, float)))[:8]
     seeds = np.union1d(omega[::4], omega[top])
     nus = np.array([_to_nu(w, dt) for w in seeds])
+    g = _skew_start(_coverage_data(A, B, C, D, dt), blk, fixed_mask, g0, [_to_nu(w, dt) for w in omega[top]],
+                    target / (1 + 1.5 * _COVER_RTOL))
     for _ in range(tries):
         scale = _skew_columns(blk, fixed_mask, g)
         data = _coverage_data(A, B * scale[None, :], C, D * scale[None, :], dt)
@@ -355,6 +356,20 @@ def _cover_skew(A, B, C, D, blk, fixed_mask, g0, dt, omega, upper, tries=8):
             return g, cov
         g *= (cov.upper if cov is not None else 1.0) * (1 + 4 * _COVER_RTOL)
     raise UncertainError(f"skew mu: the whole-axis proof did not close ({tries} levels up to {g:.6g})")
+
+
+def _skew_start(data, blk, fixed_mask, g0, nus, level):
+    """The first level g of _cover_skew: the smallest g (to 2e-4) with mu(M S_g) <= level at the
+    sweep's highest points nus, so that the proof, whose intervals need mu(M S_g) a little below
+    its target, closes at the first g.  (g0 (1 + 2 _COVER_RTOL) is not enough: mu(M S_g) falls
+    more slowly than g grows where the fixed blocks carry part of the peak; starting there
+    took ~6 levels and ended ~3 % above g0.)  Only a starting point: the proof decides."""
+    g = max(g0, 1e-300) * (1 + 2 * _COVER_RTOL)
+    for M in data.responses(nus):
+        r = skew_mussv(M / level, blk, fixed_mask, rtol=2e-4, lower=False)
+        if np.isfinite(r.upper):
+            g = max(g, r.upper)
+    return g
 
 
 def _peak_intervals(ivs, n):

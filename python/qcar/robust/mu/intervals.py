@@ -279,14 +279,14 @@ def cover(data, blk, beta, points=(), *, rtol=2e-3, max_points=4000, solver_kw=N
     pts = list(points) + certify([np.inf], beta)
     if not any(w == 0 for w, _, _ in pts):
         pts += certify([0.0], beta)
-    beta = max([beta] + [u * (1 + rtol) for _, u, _ in pts])
+    beta = _raised(beta, pts, rtol)
     cache, closed = {}, []
 
     def intervals(b):
         out = []
         for i, (w, u, sc) in enumerate(pts):
             if (i, b) not in cache:
-                level = max(b, u * (1 + rtol))
+                level = max(b, u * (1 + rtol / 2))
                 cache[(i, b)] = Interval(w, radius(data, w, level, *sc) * _SHRINK, level, *sc)
             out.append(cache[(i, b)])
         return out
@@ -308,11 +308,21 @@ def cover(data, blk, beta, points=(), *, rtol=2e-3, max_points=4000, solver_kw=N
         mids = [np.sqrt(a * b) if a > 0 and b > 4 * a else 0.5 * (a + b) for a, b in normal]
         new = certify(mids, beta)
         pts += new
-        beta = max([beta] + [u * (1 + rtol) for _, u, _ in new])
+        beta = _raised(beta, new, rtol)
         for a, b in gaps:
             if (a, b) not in normal:
                 closed.append(_close_narrow(data, a, b, certify, beta))
     raise MuInputError("frequency coverage did not converge in 200 rounds")
+
+
+def _raised(beta, pts, rtol):
+    """The level after new points: raised to u (1 + rtol) by a point whose bound u misses the
+    target beta / (1 + rtol / 2) it was certified against (a peak the grid missed).  A point
+    that meets it keeps the level: its own interval has the margin rtol / 2.  (Raising at
+    u > beta / (1 + rtol), as before, let every point certified just at the target lift the
+    level by rtol / 2: a ratchet that rose round after round and, in wcgain's skew proof,
+    forced ~6 levels of g and a bound ~3 % above the sweep's.)"""
+    return max([beta] + [u * (1 + rtol) for _, u, _ in pts if u * (1 + rtol / 2) > beta * (1 + 1e-12)])
 
 
 def _gaps(ivs, end):
