@@ -224,24 +224,72 @@ def proves(data, w, beta, Dl, Dr, G, h):
 def radius(data, w, beta, Dl, Dr, G, iters=40):
     """Largest h (to a few %) with proves(...) true; 0 if the scalings fail at w itself, inf for
     a static M.  Bisection in log h (bound is non-decreasing in h)."""
-    ex = _Expansion(data, w, beta, Dl, Dr, G)
-    if not ex.ok or not ex.bound(0.0) <= _LEVEL:
-        return 0.0
-    if ex.const:
-        return np.inf
-    hi = 1.0 / ex.rho if ex.rho > 0 else 1e12 * (1 + abs(w) if np.isfinite(w) else 1)
-    lo = hi * 1e-12
-    if ex.bound(lo) > _LEVEL:
-        return 0.0
-    for _ in range(iters):
-        mid = np.sqrt(lo * hi)
-        if ex.bound(mid) <= _LEVEL:
-            lo = mid
+    return float(radii(data, [(w, beta, Dl, Dr, G)], iters)[0])
+
+
+def radii(data, items, iters=40):
+    """radius() of many intervals at once, items = [(w, beta, D_l, D_r, G)]: the same bisection
+    per interval, with each step's eigenvalue problems of all the intervals still bisecting in
+    one stacked eigvalsh call (per-interval calls cost ~55k Python round trips in wcgain's
+    proof).  Only the producer uses it: check_coverage re-checks every radius with proves()."""
+    exs = [_Expansion(data, *it) for it in items]
+    out = np.zeros(len(exs))
+    live = []
+    for k, ex in enumerate(exs):
+        if not ex.ok or not ex.bound(0.0) <= _LEVEL:
+            continue
+        if ex.const:
+            out[k] = np.inf
         else:
-            hi = mid
-        if hi <= lo * 1.02:
+            live.append(k)
+    if not live:
+        return out
+    st = _Stack([exs[k] for k in live])
+    w = np.array([items[k][0] for k in live], float)
+    hi = np.where(st.rho > 0, 1.0 / np.where(st.rho > 0, st.rho, 1.0),
+                  1e12 * np.where(np.isfinite(w), 1 + np.abs(w), 1.0))
+    lo = hi * 1e-12
+    ok = st.bound(lo, np.arange(len(live))) <= _LEVEL
+    active = np.flatnonzero(ok)
+    for _ in range(iters):
+        if not active.size:
             break
-    return float(lo)
+        mid = np.sqrt(lo[active] * hi[active])
+        good = st.bound(mid, active) <= _LEVEL
+        lo[active] = np.where(good, mid, lo[active])
+        hi[active] = np.where(good, hi[active], mid)
+        active = active[~(hi[active] <= lo[active] * 1.02)]
+    out[live] = np.where(ok, lo, 0.0)
+    return out
+
+
+class _Stack:
+    """_Expansion.bound for many expansions (non-constant, ok) at once, one h each."""
+
+    def __init__(self, exs):
+        self.H0 = np.array([ex.H0 for ex in exs])
+        self.K1 = np.array([ex.K1 for ex in exs])
+        g = max(len(ex.a) for ex in exs)
+        self.a, self.rhos = np.zeros((len(exs), g)), np.zeros((len(exs), g))  # (zero terms add nothing)
+        for k, ex in enumerate(exs):
+            self.a[k, : len(ex.a)], self.rhos[k, : len(ex.a)] = ex.a, ex.rhos
+        self.rho = np.array([ex.rho for ex in exs])
+        self.n0, self.n1, self.ng = (np.array([getattr(ex, f) for ex in exs]) for f in ("n0", "n1", "ng"))
+
+    def bound(self, h, idx):
+        """bound(h[j]) of expansion idx[j] (the formula of _Expansion.bound)."""
+        out = np.full(len(idx), np.inf)
+        fin = h * self.rho[idx] < 1
+        i, hh = idx[fin], h[fin]
+        if not i.size:
+            return out
+        e = np.sum(self.a[i] / (1 - hh[:, None] * self.rhos[i]), axis=1)
+        hk = hh[:, None, None] * self.K1[i]
+        lam = np.linalg.eigvalsh(np.concatenate([self.H0[i] + hk, self.H0[i] - hk]))[:, -1]
+        lin = np.maximum(lam[: i.size], lam[i.size :])
+        n1 = self.n1[i]
+        out[fin] = lin + hh * hh * (n1**2 + 2 * e * (self.n0[i] + hh * n1 + self.ng[i])) + hh**4 * e * e
+        return out
 
 
 def _complex_blk(blk):
@@ -283,13 +331,12 @@ def cover(data, blk, beta, points=(), *, rtol=2e-3, max_points=4000, solver_kw=N
     cache, closed = {}, []
 
     def intervals(b):
-        out = []
-        for i, (w, u, sc) in enumerate(pts):
-            if (i, b) not in cache:
-                level = max(b, u * (1 + rtol / 2))
-                cache[(i, b)] = Interval(w, radius(data, w, level, *sc) * _SHRINK, level, *sc)
-            out.append(cache[(i, b)])
-        return out
+        todo = [(i, w, max(b, u * (1 + rtol / 2)), sc) for i, (w, u, sc) in enumerate(pts) if (i, b) not in cache]
+        if todo:
+            r = radii(data, [(w, level, *sc) for _, w, level, sc in todo])
+            for (i, w, level, sc), ri in zip(todo, r):
+                cache[(i, b)] = Interval(w, ri * _SHRINK, level, *sc)
+        return [cache[(i, b)] for i in range(len(pts))]
 
     for _ in range(200):
         ivs = [iv for iv in intervals(beta) if iv.radius > 0]
