@@ -114,14 +114,14 @@ def mussv(M, blk, *, lower=True, restarts=2, refine=None, maxiter=300, seed=0, w
     rng = np.random.default_rng(seed)
     rng_power = np.random.default_rng([seed, 1])  # own stream: the search's starts are unchanged
     up, lo, deltas, Dls, Drs, Gs, cut = [], [], [], [], [], [], []
-    x_prev = None
+    x_prev = frame = None  # (frame: the previous matrix's, the C++ engine's warm start; upper.block_frame)
     with _single_thread_blas():
         for n in range(N):
             tn = None if target is None else target / c[n]
             budget = Budget(max_time)
-            u, lb, D, sc, x_prev = _mussv_one(Ms[n], Mp[n], st, logd[n], x_prev if warm else None,
-                                              lower, restarts, refine, maxiter, rng, tn, rng_power,
-                                              engine, budget)
+            u, lb, D, sc, x_prev, frame = _mussv_one(Ms[n], Mp[n], st, logd[n], x_prev if warm else None,
+                                                     lower, restarts, refine, maxiter, rng, tn, rng_power,
+                                                     engine, budget, frame if engine == "cpp" else None)
             cut.append(budget.cut)
             up.append(u * c[n])
             lo.append(lb * c[n])
@@ -188,15 +188,16 @@ def _report(progress, i, N):
 
 
 def _mussv_one(M, Mp, st, logd, x_prev, lower, restarts, refine, maxiter, rng, target=None, rng_power=None,
-               engine="python", budget=None):
-    """Bounds for one matrix.  Returns (upper, lower, Delta, (D_l, D_r, G), x)."""
+               engine="python", budget=None, frame=None):
+    """Bounds for one matrix.  Returns (upper, lower, Delta, (D_l, D_r, G), x, T0^-1); frame: the
+    previous matrix's T0^-1 (a warm start of the balanced frame, upper.block_frame)."""
     budget = Budget() if budget is None else budget
     rng_power = rng if rng_power is None else rng_power
     if not np.any(Mp):
-        return 0.0, 0.0, np.zeros((st.cols, st.rows), complex), _unit_scalings(st), None
+        return 0.0, 0.0, np.zeros((st.cols, st.rows), complex), _unit_scalings(st), None, frame
     # (maxiter 0, a screening value: the Osborne frame, the full one costs more than it gains)
     upper, beta, s, x, prob, T0i, (Dl, Dr, G) = _upper_in_frame(M, Mp, st, logd, x_prev, maxiter, target,
-                                                                full=maxiter > 0, engine=engine)
+                                                                full=maxiter > 0, engine=engine, frame=frame)
     lb, D = 0.0, np.zeros((st.cols, st.rows), complex)
     if lower:
         lb, D = _lower_in_frame(M, Mp, st, prob, x, T0i, beta, s, restarts, rng, rng_power, lower != "fast",
@@ -206,7 +207,7 @@ def _mussv_one(M, Mp, st, logd, x_prev, lower, restarts, refine, maxiter, rng, t
         if res is not None:
             upper, (Dl, Dr, G) = res
     upper = max(upper, lb)  # numerical safety: the bounds never cross
-    return upper, lb, D, (Dl, Dr, G), x
+    return upper, lb, D, (Dl, Dr, G), x, T0i
 
 
 def _lower_in_frame(M, Mp, st, prob, x, T0i, beta, s, restarts, rng, rng_power, gain, budget):

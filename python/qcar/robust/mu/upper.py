@@ -110,7 +110,7 @@ _FRAME_STEP = 3.0  # largest log-change of a block scaling per sweep
 _FRAME_RTOL = 1e-5  # largest rounding error of a full frame, relative to the balanced norm
 
 
-def block_frame(Mp, st, logd, sweeps=30, tol=1e-3, full=True, engine="python"):
+def block_frame(Mp, st, logd, sweeps=30, tol=1e-3, full=True, engine="python", start=None):
     """Block-diagonal T commuting with the structure that balances the padded M.
 
     Starts from Osborne's diag(e^logd), then (full=True), for each repeated scalar block of
@@ -130,7 +130,14 @@ def block_frame(Mp, st, logd, sweeps=30, tol=1e-3, full=True, engine="python"):
     exceeds _FRAME_RTOL of the balanced norm (a block that needs a huge rotation, or a decoupled
     direction that the Frobenius step keeps stretching) the frame falls back to Osborne's.
     Returns (T, T^-1, M' = T M T^-1, err; err = 0 for Osborne's frame).  engine "cpp" runs the
-    sweeps in C++ (the same arithmetic; everything after them, err included, stays here)."""
+    sweeps in C++ (the same arithmetic; everything after them, err included, stays here).
+
+    start (engine "cpp"): T^-1 of the previous matrix's frame in a frequency-ordered stack
+    (mussv passes it).  The sweeps stop at 30 before they converge (the step shrinks
+    sublinearly), so the neighbour's repeated-block scalings are a better start: from them
+    _WARM_SWEEPS sweeps give a frame as good (the same bounds at the paper LFR's peak, 40 % less
+    time for its sweep: the optimiser also needs fewer steps).  Used only where that start
+    balances M better than Osborne's alone (Frobenius norm), e.g. not across a jump in frequency."""
     e = np.exp(logd)
     Mo = (e[:, None] * Mp) / e[None, :]
     rep = [sl for b, sl in zip(st.blocks, st.slots) if b.kind != "full" and b.size > 1] if full else []
@@ -138,8 +145,10 @@ def block_frame(Mp, st, logd, sweeps=30, tol=1e-3, full=True, engine="python"):
     R = np.eye(st.size, dtype=complex)
     if rep and scale > 0:
         if engine == "cpp":
-            R = _core().mu_frame_rotation(Mo / scale, [(0, int(sl[0]), len(sl)) for sl in rep], sweeps, tol,
-                                          _FRAME_STEP)
+            R0, Mw = _warm_start(Mo, rep, e, start)
+            R = _core().mu_frame_rotation(Mw / scale, [(0, int(sl[0]), len(sl)) for sl in rep],
+                                          sweeps if R0 is None else _WARM_SWEEPS, tol, _FRAME_STEP)
+            R = R if R0 is None else R @ R0
         else:
             R = _frame_rotation(Mo / scale, rep, sweeps, tol)
         Ri = np.linalg.inv(R)
@@ -148,6 +157,28 @@ def block_frame(Mp, st, logd, sweeps=30, tol=1e-3, full=True, engine="python"):
         if err <= _FRAME_RTOL * _norm2(Mt):
             return R * e[None, :], Ri / e[:, None], Mt, err
     return np.diag(e).astype(complex), np.diag(1 / e).astype(complex), Mo, 0.0
+
+
+_WARM_SWEEPS = 10  # frame sweeps from a neighbour's frame (block_frame's start)
+
+
+def _warm_start(Mo, rep, e, start):
+    """(R0, R0 Mo R0^-1) for block_frame's start: R0 the identity outside the repeated blocks
+    and on them the previous frame T_prev = R_prev diag(e_prev) seen from this matrix's Osborne
+    frame, T_prev diag(1/e).  (None, Mo) if there is none or it does not lower the Frobenius norm."""
+    if start is None or start.shape != Mo.shape:
+        return None, Mo
+    R0i = np.eye(Mo.shape[0], dtype=complex)
+    for sl in rep:
+        R0i[np.ix_(sl, sl)] = e[sl, None] * start[np.ix_(sl, sl)]  # (diag(e) T_prev^-1 on the block)
+    try:
+        R0 = np.linalg.inv(R0i)
+    except np.linalg.LinAlgError:
+        return None, Mo
+    Mw = R0 @ Mo @ R0i
+    if not np.all(np.isfinite(Mw)) or not np.linalg.norm(Mw) < np.linalg.norm(Mo):
+        return None, Mo
+    return R0, Mw
 
 
 def _frame_rotation(Mt, rep, sweeps, tol):
@@ -478,13 +509,14 @@ def _block_masks(st):
     return masks
 
 
-def _upper_in_frame(M, Mp, st, logd, x_prev, maxiter, target, full=True, engine="python"):
+def _upper_in_frame(M, Mp, st, logd, x_prev, maxiter, target, full=True, engine="python", frame=None):
     """Upper bound and certificate from the optimiser run on the balanced frame T0 M T0^-1
     (mu is homogeneous and similarity-invariant), normalised by its norm (the starting bound)
     so that the objective starts at 1 whatever the scaling of M.  The certificate is checked
     on M itself; if a rotated frame's fails, the bound is recomputed in Osborne's frame.
+    frame: a neighbour's T0^-1 to start the frame from (block_frame's start).
     Returns (upper, beta, s, x, problem, T0^-1, (D_l, D_r, G)) with upper >= beta * s."""
-    T0, T0i, Mb, err = block_frame(Mp, st, logd, full=full, engine=engine)
+    T0, T0i, Mb, err = block_frame(Mp, st, logd, full=full, engine=engine, start=frame)
     s = _norm2(Mb)
     Mn = Mb / s
     tn = None if target is None else target / s
