@@ -8,18 +8,17 @@ import pytest
 from scipy.optimize import minimize_scalar
 
 from qcar.robust import check_certificate, feedback, mussv, ureal, wcgain
+from qcar.robust.analysis import _freq_resp, _lft_matrices, skew_mussv
 from qcar.robust.mu import mu_sweep
 from qcar.robust.mu import upper as upper_mod
 from qcar.robust.mu.intervals import LFTData, _Expansion, proves, radii, radius
-from qcar.robust.mu.structure import BlockStructure
+from qcar.robust.mu.structure import BlockStructure, MuInputError
 from qcar.robust.mu.upper import check_upper_bound
 
 
-def test_wcgain_proof_is_tight_on_three_real_parameters():
-    # G = 1 / ((s^2 + c1 s + k1)(s^2 + 0.3 s + k2)): at each w the worst case is c1 at its
-    # minimum and k1, k2 as close to w^2 as their ranges allow, so the exact worst-case gain is
-    # a one-dimensional maximisation.  The proof used to climb ~6 levels of g and end 3 % above
-    # it (a level that rose with every point certified just at its target).
+def two_sections():
+    """G = 1 / ((s^2 + c1 s + k1)(s^2 + 0.3 s + k2)) and its exact worst-case gain at w: c1 at
+    its minimum and k1, k2 as close to w^2 as their ranges allow."""
     integ = ct.tf(1, [1, 0])
     c1, k1, k2 = ureal("c1", 0.4, percent=30), ureal("k1", 1.0, percent=20), ureal("k2", 4.0, percent=20)
     G = feedback(integ * feedback(integ, c1), k1) * feedback(integ * feedback(integ, 0.3), k2)
@@ -27,7 +26,14 @@ def test_wcgain_proof_is_tight_on_three_real_parameters():
     def gain(w):
         a, b = np.clip(w * w, 0.8, 1.2), np.clip(w * w, 3.2, 4.8)
         return 1 / (abs(a - w * w + 0.28j * w) * abs(b - w * w + 0.3j * w))
+    return G, gain
 
+
+def test_wcgain_proof_is_tight_on_three_real_parameters():
+    # the exact worst-case gain is a one-dimensional maximisation.  The proof used to climb ~6
+    # levels of g and end 3 % above it (a level that rose with every point certified just at
+    # its target)
+    G, gain = two_sections()
     ws = np.linspace(0.01, 5, 50001)
     k = int(np.argmax(gain(ws)))
     exact = -minimize_scalar(lambda w: -gain(w), bracket=(ws[k - 1], ws[k], ws[k + 1]), tol=1e-12).fun
@@ -116,3 +122,21 @@ def test_warm_started_frames_are_certified_and_a_useless_start_is_ignored():
         again = upper_mod.block_frame(Mp[0], st, x, engine="cpp", start=start)
         for a, b in zip(cold, again):
             np.testing.assert_array_equal(a, b)
+
+
+def test_skew_mussv_bracket_keeps_the_bounds_and_drops_points_below_the_floor():
+    G, gain = two_sections()
+    A, B, C, D, blk, names, nw, nz, dt, atoms = _lft_matrices(G)
+    blk = np.vstack([blk, [[D.shape[1] - nw, D.shape[0] - nz]]])
+    fixed = [True] * (len(blk) - 1) + [False]
+    for w in (0.5, 0.8863, 1.3):
+        M = _freq_resp(A, B, C, D, [w], 0)[0]
+        exact = gain(w)  # skew mu of the whole LFT at w: the worst-case gain there
+        plain = skew_mussv(M, blk, fixed)
+        hinted = skew_mussv(M, blk, fixed, bracket=(0.9 * exact, 1.01 * exact))
+        for r in (plain, hinted):
+            assert r.lower <= exact <= r.upper <= exact * (1 + 5e-3)
+        below = skew_mussv(M, blk, fixed, bracket=(1.05 * exact, 2 * exact))
+        assert below.lower == 0 and below.upper == 1.05 * exact
+    with pytest.raises(MuInputError):
+        skew_mussv(M, blk, fixed, bracket=(0.0, 1.0))

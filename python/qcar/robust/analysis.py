@@ -393,9 +393,16 @@ def _skew_missed_peaks(coverage, resp, blk, fixed_mask, dt, sw, n=4):
                    if not np.any(np.abs(done - w) <= 1e-9 * max(w, 1e-12))])
     if not ws.size:
         return None
-    res = _skew_solver(fixed_mask)(resp(ws), blk, lower=True)
-    k = int(np.argmax(res.lower))
-    return (float(res.lower[k]), float(ws[k]), res.delta[k]) if res.lower[k] > 0 else None
+    # only a lower bound above the sweep's can help, and the proof bounds skew mu by g: each
+    # bisection runs in [sweep's lower peak, g] (~2 steps, not ~12 from ||M||) and a point
+    # certified below the sweep's lower peak is dropped without a search
+    bracket = (sw.peak_lower, coverage.skew) if sw.peak_lower > 0 and coverage.skew else None
+    best = None
+    for w, M in zip(ws, resp(ws)):
+        r = skew_mussv(M, blk, fixed_mask, rtol=2e-3, bracket=bracket)
+        if r.lower > 0 and (best is None or r.lower > best[0]):
+            best = (float(r.lower), float(w), r.delta)
+    return best
 
 
 def _missed_peaks(coverage, resp, blk, peak_u, dt=0, n=8):
@@ -575,13 +582,16 @@ class SkewMuResult:
     delta: np.ndarray  # fixed blocks with norm <= 1, varying blocks of norm 1/lower
 
 
-def skew_mussv(M, blk, fixed, *, rtol=2e-3, atol=0.0, lower=True):
+def skew_mussv(M, blk, fixed, *, rtol=2e-3, atol=0.0, lower=True, bracket=None):
     """Skew mu: 1 / min{a : det(I - M Delta) = 0, ||Delta_fixed|| <= 1, ||Delta_var|| <= a}.
 
     nu < g iff mu(M S_g) < 1 with S_g scaling the columns of the varying blocks by 1/g, so
     bisection on g with mussv's upper bound gives an upper bound and the verified
     perturbations of its lower bound give a lower bound.  The bisection stops when the
-    bracket is below max(rtol * upper, atol) (atol: e.g. a fraction of a sweep's peak)."""
+    bracket is below max(rtol * upper, atol) (atol: e.g. a fraction of a sweep's peak).
+    bracket (lo > 0, hi): where the caller needs nu only if it exceeds lo and expects it below
+    hi.  If nu < lo is certified, the result is (0, lo) without a lower-bound search; else the
+    bisection starts from [lo, hi] (hi is checked like any probe: doubled if not certified)."""
     st = BlockStructure(blk)
     M = st.check_matrix(M)[0]
     fixed = np.asarray(fixed, bool)
@@ -614,6 +624,12 @@ def skew_mussv(M, blk, fixed, *, rtol=2e-3, atol=0.0, lower=True):
     # bracket: double g until mu(M_g) < 1 is certified
     lo = 0.0
     hi = max(np.linalg.norm(M, 2), 1e-12)
+    if bracket is not None:
+        if len(bracket) != 2 or not 0 < bracket[0] < np.inf or not np.isfinite(bracket[1]):
+            raise MuInputError(f"bracket must be (lo, hi) with 0 < lo and a finite hi, got {bracket!r}")
+        if upper(bracket[0]) < 1:
+            return SkewMuResult(0.0, float(bracket[0]), np.zeros((st.cols, st.rows), complex))
+        lo, hi = bracket[0], max(bracket[1], bracket[0] * (1 + 2 * rtol))
     k = 0
     while upper(hi) >= 1:
         lo, hi = hi, 2 * hi
