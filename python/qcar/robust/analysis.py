@@ -14,16 +14,29 @@ skew_mussv(M, blk, fixed): bounds on skew mu by bisection on mussv of a column-s
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .mu import BlockStructure, MuInputError, MuResult, mu_sweep, mussv
+from .mu.bounds import _single_thread_blas
 from .mu.intervals import CoverageCheck, LFTData, bilinear, check_coverage, cover
 from .uncertain import IllPosedError, UComplex, ULTIDyn, UReal, UncertainError, as_uncertain, lftdata
 
 __all__ = ["robstab", "check_certificate", "wcgain", "skew_mussv", "RobStabResult", "WcGainResult", "SkewMuResult",
            "allpass_interpolation"]
+
+
+def _one_blas_thread(f):
+    """Run f with single-threaded BLAS/LAPACK: everything here is small matrices (mussv already
+    does this inside; the sweep's responses, the interval proof and the searches around it did
+    not), and on the loaded 2-core machine a threaded 33x33 eigh took 32 ms instead of 0.6 ms."""
+    @functools.wraps(f)
+    def run(*args, **kwargs):
+        with _single_thread_blas():
+            return f(*args, **kwargs)
+    return run
 
 
 # --------------------------------------------------------------------------------------
@@ -199,6 +212,7 @@ class RobStabResult:
 _COVER_RTOL = 1e-3  # the proved bound may exceed the sweep's peak by this much (interval margin)
 
 
+@_one_blas_thread
 def robstab(sys, omega=None, *, fixed=(), tol=1e-6, progress=None, guarantee=True, **mussv_kw):
     """Robust stability margin of an uncertain system (see module docstring).
 
@@ -488,6 +502,7 @@ def _joint_real_search(resp, blk, w0, span, max_params=6):
     return 1.0 / np.linalg.norm(D, 2), w, D
 
 
+@_one_blas_thread
 def check_certificate(result, system):
     """Re-verify a robstab or wcgain result's frequency-interval certificate against the
     uncertain system, without optimisation (a matrix inequality and a few norms per interval).
@@ -675,6 +690,7 @@ class WcGainResult:
     coverage: object = field(repr=False, default=None)  # the intervals and scalings (check_certificate)
 
 
+@_one_blas_thread
 def wcgain(sys, omega=None, *, rtol=2e-3, refine_rounds=6, progress=None, guarantee=True):
     """Worst-case peak gain (largest singular value over frequency) over all admissible
     uncertainty (every atom within its range, ultidyn norm <= 1).

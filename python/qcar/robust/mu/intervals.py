@@ -307,6 +307,13 @@ def cover(data, blk, beta, points=(), *, rtol=2e-3, max_points=4000, solver_kw=N
     bound u exceeds beta (a peak the grid missed) raises beta to u (1 + rtol) and every
     interval is re-sized at the new level (scalings proving mu <= u prove any level above it).
     Returns a Coverage whose upper is the largest level."""
+    from .bounds import _single_thread_blas
+
+    with _single_thread_blas():  # (small eigenproblems: threaded LAPACK made each eigh ~50x slower under load)
+        return _cover(data, blk, beta, points, rtol, max_points, solver_kw)
+
+
+def _cover(data, blk, beta, points, rtol, max_points, solver_kw):
     from .bounds import mussv
 
     kw = dict(solver_kw or {})
@@ -423,6 +430,13 @@ def check_coverage(data, blk, coverage):
     """Re-verify a Coverage without optimisation: each interval's scalings have the structure of
     blk, their radius recomputed from the system is at least the stored one, and the intervals
     cover [0, inf]."""
+    from .bounds import _single_thread_blas
+
+    with _single_thread_blas():
+        return _check_coverage(data, blk, coverage)
+
+
+def _check_coverage(data, blk, coverage):
     from .upper import _structure_ok
 
     st = BlockStructure(blk)
