@@ -304,7 +304,8 @@ def cover(data, blk, beta, points=(), *, rtol=2e-3, max_points=4000, solver_kw=N
 
     points: (w, u_w, (D_l, D_r, G)) with scalings certifying mu(M(jw)) <= u_w, e.g. a sweep's
     (re-used for free).  New points go into the gaps, batched per round.  A new point whose
-    bound u exceeds beta (a peak the grid missed) raises beta to u (1 + rtol) and every
+    bound u misses its target beta / (1 + rtol / 2) (a peak the grid missed) raises beta to
+    u (1 + rtol) (_raised) and every
     interval is re-sized at the new level (scalings proving mu <= u prove any level above it).
     Returns a Coverage whose upper is the largest level."""
     from .bounds import _single_thread_blas
