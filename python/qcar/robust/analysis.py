@@ -14,16 +14,29 @@ skew_mussv(M, blk, fixed): bounds on skew mu by bisection on mussv of a column-s
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .mu import BlockStructure, MuInputError, MuResult, mu_sweep, mussv
+from .mu.bounds import _single_thread_blas
 from .mu.intervals import CoverageCheck, LFTData, bilinear, check_coverage, cover
 from .uncertain import IllPosedError, UComplex, ULTIDyn, UReal, UncertainError, as_uncertain, lftdata
 
 __all__ = ["robstab", "check_certificate", "wcgain", "skew_mussv", "RobStabResult", "WcGainResult", "SkewMuResult",
            "allpass_interpolation"]
+
+
+def _one_blas_thread(f):
+    """Run f with single-threaded BLAS/LAPACK: everything here is small matrices (mussv already
+    does this inside; the sweep's responses, the interval proof and the searches around it did
+    not), and on the loaded 2-core machine a threaded 33x33 eigh took 32 ms instead of 0.6 ms."""
+    @functools.wraps(f)
+    def run(*args, **kwargs):
+        with _single_thread_blas():
+            return f(*args, **kwargs)
+    return run
 
 
 # --------------------------------------------------------------------------------------
@@ -199,6 +212,7 @@ class RobStabResult:
 _COVER_RTOL = 1e-3  # the proved bound may exceed the sweep's peak by this much (interval margin)
 
 
+@_one_blas_thread
 def robstab(sys, omega=None, *, fixed=(), tol=1e-6, progress=None, guarantee=True, **mussv_kw):
     """Robust stability margin of an uncertain system (see module docstring).
 
@@ -334,12 +348,13 @@ def _cover_skew(A, B, C, D, blk, fixed_mask, g0, dt, omega, upper, tries=8):
     proof applies).  g starts at the sweep's skew peak g0 (plus 2 _COVER_RTOL) and grows while
     the proof needs a level above 1.  Seeded with one batched mussv on part of the sweep's grid
     (omega, with the sweep's skew bounds upper)."""
-    g = max(g0, 1e-300) * (1 + 2 * _COVER_RTOL)
     target = 1 / (1 + _COVER_RTOL)
     # seeds: every 4th grid point and the 8 highest (the gap filling places the rest)
     omega, top = np.asarray(omega, float), np.argsort(-np.nan_to_num(np.asarray(upper, float)))[:8]
     seeds = np.union1d(omega[::4], omega[top])
     nus = np.array([_to_nu(w, dt) for w in seeds])
+    g = _skew_start(_coverage_data(A, B, C, D, dt), blk, fixed_mask, g0, [_to_nu(w, dt) for w in omega[top]],
+                    target / (1 + 1.5 * _COVER_RTOL))
     for _ in range(tries):
         scale = _skew_columns(blk, fixed_mask, g)
         data = _coverage_data(A, B * scale[None, :], C, D * scale[None, :], dt)
@@ -355,6 +370,20 @@ def _cover_skew(A, B, C, D, blk, fixed_mask, g0, dt, omega, upper, tries=8):
             return g, cov
         g *= (cov.upper if cov is not None else 1.0) * (1 + 4 * _COVER_RTOL)
     raise UncertainError(f"skew mu: the whole-axis proof did not close ({tries} levels up to {g:.6g})")
+
+
+def _skew_start(data, blk, fixed_mask, g0, nus, level):
+    """The first level g of _cover_skew: the smallest g (to 2e-4) with mu(M S_g) <= level at the
+    sweep's highest points nus, so that the proof, whose intervals need mu(M S_g) a little below
+    its target, closes at the first g.  (g0 (1 + 2 _COVER_RTOL) is not enough: mu(M S_g) falls
+    more slowly than g grows where the fixed blocks carry part of the peak; starting there
+    took ~6 levels and ended ~3 % above g0.)  Only a starting point: the proof decides."""
+    g = max(g0, 1e-300) * (1 + 2 * _COVER_RTOL)
+    for M in data.responses(nus):
+        r = skew_mussv(M / level, blk, fixed_mask, rtol=2e-4, lower=False)
+        if np.isfinite(r.upper):
+            g = max(g, r.upper)
+    return g
 
 
 def _peak_intervals(ivs, n):
@@ -378,9 +407,16 @@ def _skew_missed_peaks(coverage, resp, blk, fixed_mask, dt, sw, n=4):
                    if not np.any(np.abs(done - w) <= 1e-9 * max(w, 1e-12))])
     if not ws.size:
         return None
-    res = _skew_solver(fixed_mask)(resp(ws), blk, lower=True)
-    k = int(np.argmax(res.lower))
-    return (float(res.lower[k]), float(ws[k]), res.delta[k]) if res.lower[k] > 0 else None
+    # only a lower bound above the sweep's can help, and the proof bounds skew mu by g: each
+    # bisection runs in [sweep's lower peak, g] (~2 steps, not ~12 from ||M||) and a point
+    # certified below the sweep's lower peak is dropped without a search
+    bracket = (sw.peak_lower, coverage.skew) if sw.peak_lower > 0 and coverage.skew else None
+    best = None
+    for w, M in zip(ws, resp(ws)):
+        r = skew_mussv(M, blk, fixed_mask, rtol=2e-3, bracket=bracket)
+        if r.lower > 0 and (best is None or r.lower > best[0]):
+            best = (float(r.lower), float(w), r.delta)
+    return best
 
 
 def _missed_peaks(coverage, resp, blk, peak_u, dt=0, n=8):
@@ -466,6 +502,7 @@ def _joint_real_search(resp, blk, w0, span, max_params=6):
     return 1.0 / np.linalg.norm(D, 2), w, D
 
 
+@_one_blas_thread
 def check_certificate(result, system):
     """Re-verify a robstab or wcgain result's frequency-interval certificate against the
     uncertain system, without optimisation (a matrix inequality and a few norms per interval).
@@ -560,13 +597,16 @@ class SkewMuResult:
     delta: np.ndarray  # fixed blocks with norm <= 1, varying blocks of norm 1/lower
 
 
-def skew_mussv(M, blk, fixed, *, rtol=2e-3, atol=0.0, lower=True):
+def skew_mussv(M, blk, fixed, *, rtol=2e-3, atol=0.0, lower=True, bracket=None):
     """Skew mu: 1 / min{a : det(I - M Delta) = 0, ||Delta_fixed|| <= 1, ||Delta_var|| <= a}.
 
     nu < g iff mu(M S_g) < 1 with S_g scaling the columns of the varying blocks by 1/g, so
     bisection on g with mussv's upper bound gives an upper bound and the verified
     perturbations of its lower bound give a lower bound.  The bisection stops when the
-    bracket is below max(rtol * upper, atol) (atol: e.g. a fraction of a sweep's peak)."""
+    bracket is below max(rtol * upper, atol) (atol: e.g. a fraction of a sweep's peak).
+    bracket (lo > 0, hi): where the caller needs nu only if it exceeds lo and expects it below
+    hi.  If nu < lo is certified, the result is (0, lo) without a lower-bound search; else the
+    bisection starts from [lo, hi] (hi is checked like any probe: doubled if not certified)."""
     st = BlockStructure(blk)
     M = st.check_matrix(M)[0]
     fixed = np.asarray(fixed, bool)
@@ -599,6 +639,12 @@ def skew_mussv(M, blk, fixed, *, rtol=2e-3, atol=0.0, lower=True):
     # bracket: double g until mu(M_g) < 1 is certified
     lo = 0.0
     hi = max(np.linalg.norm(M, 2), 1e-12)
+    if bracket is not None:
+        if len(bracket) != 2 or not 0 < bracket[0] < np.inf or not np.isfinite(bracket[1]):
+            raise MuInputError(f"bracket must be (lo, hi) with 0 < lo and a finite hi, got {bracket!r}")
+        if upper(bracket[0]) < 1:
+            return SkewMuResult(0.0, float(bracket[0]), np.zeros((st.cols, st.rows), complex))
+        lo, hi = bracket[0], max(bracket[1], bracket[0] * (1 + 2 * rtol))
     k = 0
     while upper(hi) >= 1:
         lo, hi = hi, 2 * hi
@@ -644,6 +690,7 @@ class WcGainResult:
     coverage: object = field(repr=False, default=None)  # the intervals and scalings (check_certificate)
 
 
+@_one_blas_thread
 def wcgain(sys, omega=None, *, rtol=2e-3, refine_rounds=6, progress=None, guarantee=True):
     """Worst-case peak gain (largest singular value over frequency) over all admissible
     uncertainty (every atom within its range, ultidyn norm <= 1).
