@@ -486,8 +486,12 @@ def test_the_gate_checks_the_stored_proof_without_running_an_optimiser(cert_path
 
 
 def _drop_interval(c):
+    """Drop every interval that covers 50 rad/s (intervals may overlap: one alone may be redundant)."""
     a = _proof_arrays(c)
-    keep = [j for j in range(len(a["omega"])) if j != len(a["omega"]) // 2]
+    w, r = a["omega"], a["radius"]
+    keep = [j for j in range(len(w)) if not (w[j] - r[j] <= 50.0 <= w[j] + r[j] or w[j] == math.inf)]
+    keep += [j for j in range(len(w)) if w[j] == math.inf]
+    assert len(keep) < len(w)
     _set_arrays(c, {k: v[keep] for k, v in a.items()}, len(keep))
 
 
