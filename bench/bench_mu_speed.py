@@ -10,12 +10,20 @@ reference (today's implementation, kept callable as ``use_engine("python")``), i
   4. (--lmi) the cvxpy LMI upper bound at the same matrices (on the balanced frame);
   5. (--wcgain) wcgain on a 4-state, 3-parameter system (two lightly damped second-order
      sections in series, uncertain damping and stiffness), both engines.
+  6. (--baseline PYTHON) the whole command against another tree of qcar, alternating runs, as
+     issue 11 asks ("today's time on the same machine in the same run"): PYTHON is that tree's
+     interpreter (its venv's python, which imports its own qcar); the bounds of both from one
+     --json run each; plus the start-up of `qcar --help` and a short `qcar simulate`, and the
+     fixed costs (interpreter start, `import control`, the imports of the mu path).
+     `--baseline` runs only this part.
 
     .venv/bin/python bench/bench_mu_speed.py [--repeats 1] [--lfr reduced|paper] [--lmi] [--no-cli] [--wcgain]
+    .venv/bin/python bench/bench_mu_speed.py --baseline OTHER_TREE/.venv/bin/python [--repeats 5]
 """
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
 import subprocess
@@ -39,13 +47,50 @@ def analysis(p, spec, plant, R, omega, engine, **kw):
 
 
 def command(gain, lfr, engine):
-    env = {**os.environ, "QCAR_MU_ENGINE": engine}
-    args = [sys.executable, "-m", "qcar.cli", "mu", "--gain", f"{gain:g}", "--mass", "45:125"]
-    if lfr == "paper":
-        args += ["--lfr", "paper"]
+    return timed(sys.executable, mu_args(gain, lfr), env={**os.environ, "QCAR_MU_ENGINE": engine})
+
+
+def mu_args(gain, lfr):
+    return ["-m", "qcar.cli", "mu", "--gain", f"{gain:g}", "--mass", "45:125"] + (["--lfr", "paper"] if lfr == "paper" else [])
+
+
+def timed(python, args, env=None):
+    """Wall time of one subprocess (output discarded; its failure is an error)."""
     t = time.perf_counter()
-    subprocess.run(args, env=env, check=True, stdout=subprocess.DEVNULL)
+    subprocess.run([python, *args], check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
     return time.perf_counter() - t
+
+
+def json_bounds(python, gain, lfr):
+    out = subprocess.run([python, *mu_args(gain, lfr), "--json"], check=True, capture_output=True, text=True).stdout
+    o = json.loads(out)
+    return o["mu_upper_peak"], o["mu_lower_peak"]
+
+
+def against_baseline(base_py, gain, lfr, repeats):
+    """The whole command (and start-up) of this tree against the tree of ``base_py``, in
+    alternating runs; medians."""
+    new_py = sys.executable
+    tb, tn = [], []
+    for _ in range(repeats):
+        tb.append(timed(base_py, mu_args(gain, lfr)))
+        tn.append(timed(new_py, mu_args(gain, lfr)))
+    mb, mn = statistics.median(tb), statistics.median(tn)
+    (ub, lb), (un, ln) = json_bounds(base_py, gain, lfr), json_bounds(new_py, gain, lfr)
+    print(f"qcar mu --gain {gain:g} --mass 45:125 ({lfr} LFR), whole command, median of {repeats} alternating runs")
+    print(f"  baseline {base_py}: {mb:6.2f} s  (runs {', '.join(f'{t:.2f}' for t in tb)})  mu upper {ub:.5f} lower {lb:.5f}")
+    print(f"  this tree {new_py}: {mn:6.2f} s  (runs {', '.join(f'{t:.2f}' for t in tn)})  mu upper {un:.5f} lower {ln:.5f}")
+    print(f"  ratio {mb / mn:.2f}; upper differs by {un / ub - 1:+.3%}, lower by {ln / lb - 1:+.3%}")
+    rows = [("qcar --help", ["-m", "qcar.cli", "--help"]),
+            ("qcar simulate --duration 0.1", ["-m", "qcar.cli", "simulate", "--duration", "0.1"]),
+            ("interpreter start (python -c pass)", ["-c", "pass"]),
+            ("import control", ["-c", "import control"]),
+            ("imports of qcar mu (qcar.cli, mu_cli, uncertainty)",
+             ["-c", "import qcar.cli, qcar.mu_cli, qcar.uncertainty"])]
+    for label, args in rows:
+        b = statistics.median(timed(base_py, args) for _ in range(repeats))
+        n = statistics.median(timed(new_py, args) for _ in range(repeats))
+        print(f"  {label:<52} baseline {b:5.2f} s, this tree {n:5.2f} s")
 
 
 def one_matrix(Ms, blk, engine, **kw):
@@ -65,7 +110,11 @@ def main(argv=None):
     ap.add_argument("--lmi", action="store_true", help="also time the cvxpy LMI bound at the 15 matrices")
     ap.add_argument("--no-cli", action="store_true", help="skip the whole-command runs")
     ap.add_argument("--wcgain", action="store_true", help="also time wcgain on a 4-state, 3-parameter system")
+    ap.add_argument("--baseline", metavar="PYTHON",
+                    help="only the whole command against the qcar of another tree, run by this interpreter")
     a = ap.parse_args(argv)
+    if a.baseline:
+        return against_baseline(a.baseline, a.gain, a.lfr, a.repeats)
     p = qcar.Params.testrig()
     spec = U.UncertaintySpec(m_range=(45.0, 125.0), eta_c=0.0, eta_d=0.0, input_unc=0.05)
     plant = U.plant_lfr(p, spec, a.lfr)
