@@ -292,7 +292,13 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv=None) -> argparse.ArgumentParser:
+    """The parser of every verb.  argv: the command line it is about to parse; then only that
+    line's verb gets its options, so only that verb's module is imported (``qcar mu`` never
+    loads the HIL runtime's python-can, ``qcar --help`` none of the verbs).  None: all verbs."""
+    # The only top-level options (--help, --version) take no value: the first other word is the verb.
+    verb = None if argv is None else next((a for a in argv if not a.startswith("-")), "")
+    full = lambda name: verb is None or verb == name  # noqa: E731
     # No abbreviated options: "--mas" must be an error, not quietly "--mass".
     parser = _Parser(prog="qcar", allow_abbrev=False, description="Robust active-suspension control on a nonlinear "
                                      "quarter-car test rig: simulate, analyse (mu), run it on a CAN bus.")
@@ -344,48 +350,52 @@ def build_parser() -> argparse.ArgumentParser:
                         "and runs on the gated HIL a controller for the whole payload range)")
     d.set_defaults(func=cmd_demo)
 
-    from qcar import certify_cli
-
     c = sub.add_parser("certify", help="signed mu robust-stability certificate for a controller (the HIL gate)")
-    certify_cli.add_certify_arguments(c)
-    c.set_defaults(func=certify_cli.cmd_certify)
     k = sub.add_parser("keygen", help="Ed25519 key pair for signing certificates (qcar certify --key)")
-    certify_cli.add_keygen_arguments(k)
-    k.set_defaults(func=certify_cli.cmd_keygen)
+    if full("certify") or full("keygen"):
+        from qcar import certify_cli
 
-    try:
-        from qcar.hil import cli as hil_cli
-    except ImportError as e:  # the HIL runtime needs python-can and cantools
-        hil_cli = None
-        hil_error = str(e)
+        certify_cli.add_certify_arguments(c)
+        c.set_defaults(func=certify_cli.cmd_certify)
+        certify_cli.add_keygen_arguments(k)
+        k.set_defaults(func=certify_cli.cmd_keygen)
+
     h = sub.add_parser("hil", help="run the rig and a controller over a CAN bus (HIL-style)")
-    if hil_cli is not None:
-        hil_cli.add_arguments(h)
-        h.set_defaults(func=lambda a: hil_cli.run(a))
-    else:
-        h.set_defaults(func=lambda a: _missing("hil", hil_error))
-    from qcar import campaign_cli, compare, mu_cli, synth_cli
-
-    _add_verb(sub, "compare", compare, "controllers x masses x roads on the nonlinear rig: RMS table, "
-                                       "overlaid time plots, RMS vs mass")
-    _add_verb(sub, "mu", mu_cli, "mu robust-stability analysis of a controller over a payload range")
-    _add_fig5_and_log(sub)
-    _add_verb(sub, "campaign", campaign_cli, "Monte Carlo campaigns of a certified controller on Dask, their "
-                                             "verdict, the stability map")
-    _add_verb(sub, "synth", synth_cli, "robust controller synthesis (H-infinity / D-K) over a payload range")
+    if full("hil"):
+        _add_hil_arguments(h)
+    _add_verb(sub, "compare", "compare", "controllers x masses x roads on the nonlinear rig: RMS table, "
+                                         "overlaid time plots, RMS vs mass", full)
+    _add_verb(sub, "mu", "mu_cli", "mu robust-stability analysis of a controller over a payload range", full)
+    _add_fig5_and_log(sub, full)
+    _add_verb(sub, "campaign", "campaign_cli", "Monte Carlo campaigns of a certified controller on Dask, their "
+                                               "verdict, the stability map", full)
+    _add_verb(sub, "synth", "synth_cli", "robust controller synthesis (H-infinity / D-K) over a payload range", full)
     return parser
 
 
-def _add_verb(sub, name: str, module, help: str) -> None:
-    """A subcommand whose module has add_arguments(parser) and run(args)."""
+def _add_hil_arguments(h) -> None:
+    try:
+        from qcar.hil import cli as hil_cli
+    except ImportError as e:  # the HIL runtime needs python-can and cantools
+        h.set_defaults(func=lambda a: _missing("hil", str(e)))
+        return
+    hil_cli.add_arguments(h)
+    h.set_defaults(func=lambda a: hil_cli.run(a))
+
+
+def _add_verb(sub, name: str, module: str, help: str, full) -> None:
+    """A subcommand whose module qcar.<module> has add_arguments(parser) and run(args),
+    imported only when ``full(name)`` (the verb is the one being parsed)."""
     parser = sub.add_parser(name, help=help)
-    module.add_arguments(parser)
-    parser.set_defaults(func=module.run)
+    if full(name):
+        from importlib import import_module
+
+        mod = import_module(f"qcar.{module}")
+        mod.add_arguments(parser)
+        parser.set_defaults(func=mod.run)
 
 
-def _add_fig5_and_log(sub) -> None:
-    from qcar import logdecode
-
+def _add_fig5_and_log(sub, full) -> None:
     f = sub.add_parser("fig5", help="the paper's Fig. 5: one system-matrix entry's rational fit over the payload")
     f.add_argument("--out", required=True, metavar="PNG", help="figure to write")
     f.add_argument("--entry", default="21", metavar="IK", help="row and column of S = [[A, B], [C, D]] (21: a21)")
@@ -398,6 +408,10 @@ def _add_fig5_and_log(sub) -> None:
     f.set_defaults(func=cmd_fig5)
 
     log = sub.add_parser("log", help="bus logs: decode a candump/ASC/BLF log into a signal table")
+    if not full("log"):
+        return
+    from qcar import logdecode
+
     verbs = log.add_subparsers(dest="log_command", metavar="VERB", required=True)
     dec = verbs.add_parser("decode", allow_abbrev=False,
                            help="decode with the DBC (cantools) into Parquet or CSV (as canSignalTimetable)")
@@ -435,15 +449,11 @@ def _missing(what, why) -> int:
 
 
 def main(argv=None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    from qcar.controllers import ControllerError
-    from qcar.params import ParamsError
-    from qcar.roads import RoadError
-
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser(argv).parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (CliError, ParamsError, RoadError, ControllerError, ValueError) as e:
+    except ValueError as e:  # CliError, ParamsError, RoadError, ControllerError, MuCliError: all ValueErrors
         print(f"qcar {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

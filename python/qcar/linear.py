@@ -212,49 +212,75 @@ def linearize(p: Params, m_C: float, outputs=DEFAULT_OUTPUTS, *, c_C0: float | N
                  name=f"rig_{m_C:g}kg".replace(".", "p"))  # python-control forbids "." in names
 
 
-def _pade(tau: float, order: int):
-    """Pade approximation of exp(-s tau) as a transfer function (1 for tau = 0 or order 0)."""
-    import control as ct
-
+def pade_coefficients(tau: float, order: int):
+    """(num, den), highest power first, den monic: the [order/order] Pade approximant of
+    exp(-s tau), den(s) = sum_k c_k (s tau)^k with c_k = (2n - k)! n! / ((2n)! k! (n - k)!) and
+    num(s) = den(-s); ([1], [1]) for tau = 0 or order 0.  (Plain numbers: the mu analysis builds
+    its systems without importing python-control.)"""
     if not (isinstance(order, int) and order >= 0):
         raise ParamsError(f"pade order {order!r}: must be an integer >= 0 (0: no delay)")
     if tau <= 0 or order == 0:
-        return ct.tf([1.0], [1.0])
-    num, den = ct.pade(tau, order)
-    return ct.tf(num, den)
+        return np.array([1.0]), np.array([1.0])
+    n, f = order, math.factorial
+    c = np.array([f(2 * n - k) * f(n) / (f(2 * n) * f(k) * f(n - k)) * tau ** k for k in range(n + 1)])
+    den = c[::-1] / c[-1]
+    num = (c * (-1.0) ** np.arange(n + 1))[::-1] / c[-1]
+    return num, den
 
 
-def _lag2(T: float, d: float):
+def _lag2_coefficients(T: float, d: float):
     """1 / (T^2 s^2 + 2 d T s + 1) (1 for T = 0)."""
+    return (np.array([1.0]), np.array([T * T, 2 * d * T, 1.0])) if T > 0 else (np.array([1.0]), np.array([1.0]))
+
+
+def _delayed_lag2(tau: float, T: float, d: float, pade_order: int):
+    """(num, den) of Pade(tau) / (T^2 s^2 + 2 d T s + 1)."""
+    (n1, d1), (n2, d2) = pade_coefficients(tau, pade_order), _lag2_coefficients(T, d)
+    return np.polymul(n1, n2), np.polymul(d1, d2)
+
+
+def actuator_tf(p: Params, pade_order: int = 1):
+    """(num, den) of G_Act(s) = Pade(tau_Act) / (T^2 s^2 + 2 d T s + 1) (eq. 13, MODEL_NOTES item 4)."""
+    a = p.actuator
+    return _delayed_lag2(a.tau, a.T, a.d, pade_order)
+
+
+def _named_ss(num_den, inputs, outputs, name):
     import control as ct
 
-    return ct.tf([1.0], [T * T, 2 * d * T, 1.0]) if T > 0 else ct.tf([1.0], [1.0])
+    return ct.ss(ct.tf(*num_den), inputs=inputs, outputs=outputs, name=name)
 
 
 def actuator_model(p: Params, pade_order: int = 1):
     """Eq. (13) with MODEL_NOTES item 4: G_Act = Pade(tau_Act) / (T^2 s^2 + 2 d T s + 1).
     Input ``u_act`` [N] (the commanded force), output ``F_act`` [N]."""
-    import control as ct
-
-    a = p.actuator
-    G = _pade(a.tau, pade_order) * _lag2(a.T, a.d)
-    return ct.ss(G, inputs=["u_act"], outputs=["F_act"], name="actuator")
+    return _named_ss(actuator_tf(p, pade_order), ["u_act"], ["F_act"], "actuator")
 
 
 SENSOR_SIGNAL = {"acceleration": "z_C_ddot", "arm_angle": "phi", "velocity": "z_C_dot"}
 
 
-def sensor_model(p: Params, which: str = "velocity", pade_order: int = 1):
-    """The configured sensor (second-order lag T, d and transport delay tau) as an LTI system:
-    input the true signal (``z_C_ddot``, ``phi`` or ``z_C_dot``), output ``<signal>_meas``."""
-    import control as ct
-
+def sensor_tf(p: Params, which: str = "velocity", pade_order: int = 1):
+    """(num, den) of the configured sensor: second-order lag T, d and transport delay tau."""
     if which not in SENSOR_SIGNAL:
         raise ParamsError(f"sensor {which!r}: allowed are {', '.join(SENSOR_SIGNAL)}")
     s = getattr(p.sensors, which)
-    G = _pade(s.tau, pade_order) * _lag2(s.T, s.d)
+    return _delayed_lag2(s.tau, s.T, s.d, pade_order)
+
+
+def sensor_model(p: Params, which: str = "velocity", pade_order: int = 1):
+    """The configured sensor (second-order lag T, d and transport delay tau) as an LTI system:
+    input the true signal (``z_C_ddot``, ``phi`` or ``z_C_dot``), output ``<signal>_meas``."""
+    num_den = sensor_tf(p, which, pade_order)
     sig = SENSOR_SIGNAL[which]
-    return ct.ss(G, inputs=[sig], outputs=[sig + "_meas"], name=f"sensor_{which}")
+    return _named_ss(num_den, [sig], [sig + "_meas"], f"sensor_{which}")
+
+
+def loop_delay_tf(Ts: float = 1e-3, pade_order: int = 1):
+    """(num, den) of the digital loop's delay exp(-1.5 Ts s) (see loop_delay_model)."""
+    if not (Ts > 0 and math.isfinite(Ts)):
+        raise ParamsError(f"Ts = {Ts!r} s: the controller sample time must be positive")
+    return pade_coefficients(1.5 * Ts, pade_order)
 
 
 def loop_delay_model(Ts: float = 1e-3, pade_order: int = 1):
@@ -262,8 +288,4 @@ def loop_delay_model(Ts: float = 1e-3, pade_order: int = 1):
     average delay Ts/2, i.e. exp(-1.5 Ts s) as a Pade approximation.  Input ``y_meas``,
     output ``y_held``.  (The ZOH's magnitude droop sinc(w Ts/2) is < 1 % below 45 Hz at
     Ts = 1 ms and is left out; docs/uncertain-model.md.)"""
-    import control as ct
-
-    if not (Ts > 0 and math.isfinite(Ts)):
-        raise ParamsError(f"Ts = {Ts!r} s: the controller sample time must be positive")
-    return ct.ss(_pade(1.5 * Ts, pade_order), inputs=["y_meas"], outputs=["y_held"], name="loop_delay")
+    return _named_ss(loop_delay_tf(Ts, pade_order), ["y_meas"], ["y_held"], "loop_delay")

@@ -24,9 +24,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from qcar.linear import INPUTS, STATES, _check_names, _check_outputs, actuator_model, jacobian, loop_delay_model, sensor_model
+from qcar.linear import INPUTS, STATES, _check_names, _check_outputs, actuator_tf, jacobian, loop_delay_tf, sensor_tf
 from qcar.params import Params, ParamsError
-from qcar.robust import ULTIDyn, UncertainSystem, UReal, lft, robstab, ultidyn
+from qcar.robust import ULTIDyn, UncertainSystem, UReal, lft, robstab, ultidyn, utf
 
 __all__ = ["UncertaintySpec", "TrimData", "EntryFit", "trim_data", "fit_entries", "fit_report",
            "paper_lfr", "reduced_lfr", "PlantLFR", "input_weight", "actuator_lfr", "closed_loop",
@@ -620,25 +620,30 @@ def point_lfr(p: Params, spec: UncertaintySpec, m_C: float, outputs=("z_C_dot",)
 # ------------------------------------------------------------------------------------------
 # actuator (eq. 16), sensors, loop, controller (eq. 21)
 # ------------------------------------------------------------------------------------------
-def input_weight(level: float = 0.05):
-    """g(s) = (s + 400 level) / (s + 400): ``level`` at low frequency (0.05: the paper's
-    (s+20)/(s+400)), 100 % at high frequency."""
-    import control as ct
-
+def input_weight_tf(level: float = 0.05):
+    """(num, den) of g(s) = (s + 400 level) / (s + 400): ``level`` at low frequency (0.05: the
+    paper's (s+20)/(s+400)), 100 % at high frequency."""
     if not (0 < level < 1):
         raise ParamsError(f"input uncertainty level {level!r}: must be in (0, 1)")
-    return ct.tf([1.0, 400.0 * level], [1.0, 400.0])
+    return np.array([1.0, 400.0 * level]), np.array([1.0, 400.0])
+
+
+def input_weight(level: float = 0.05):
+    """input_weight_tf as a python-control transfer function."""
+    import control as ct
+
+    return ct.tf(*input_weight_tf(level))
 
 
 def actuator_lfr(p: Params, spec: UncertaintySpec, pade_order: int = 1):
     """Eq. (16): F_act = G_Act(s) (1 + g(s) Delta_act) u, ||Delta_act||_inf <= 1 (Fig. 4).
-    Without input uncertainty (input_unc = 0) the plain G_Act."""
-    G = actuator_model(p, pade_order)
+    Without input uncertainty (input_unc = 0) the plain G_Act.  Realised from the transfer
+    functions' coefficients (qcar.robust.utf) without python-control, whose import alone costs
+    more than the whole reduced-LFR analysis (docs/benchmarks.md)."""
+    G = utf(*actuator_tf(p, pade_order))
     if spec.input_unc == 0:
         return G
-    import control as ct
-
-    g = ct.ss(input_weight(spec.input_unc))
+    g = utf(*input_weight_tf(spec.input_unc))
     return G * (1 + g * ultidyn(DACT, (1, 1)))
 
 
@@ -653,7 +658,7 @@ def open_loop(p: Params, plant: PlantLFR, spec: UncertaintySpec, Ts: float = 1e-
     io = plant.outputs.index("z_C_dot")
     act = actuator_lfr(p, spec, pade_order)
     G = plant.sys[io:io + 1, 0:1] * act           # u_total -> z_C_dot
-    meas = as_uncertain(loop_delay_model(Ts, pade_order)) * as_uncertain(sensor_model(p, "velocity", pade_order))
+    meas = utf(*loop_delay_tf(Ts, pade_order)) * utf(*sensor_tf(p, "velocity", pade_order))
     # [z_C_dot; y] = [1; meas] G [1 1] [d; u]: ONE copy of the uncertain G (stacking G twice
     # would repeat every uncertainty block, which is correct but 4x the Delta size)
     return vstack([as_uncertain(np.eye(1)), meas]) * G * as_uncertain(np.ones((1, 2)))
@@ -661,10 +666,10 @@ def open_loop(p: Params, plant: PlantLFR, spec: UncertaintySpec, Ts: float = 1e-
 
 def controller_system(R):
     """A controller: a number (static gain F_act = R y [N s/m]) or a python-control system."""
-    import control as ct
-
     if isinstance(R, (int, float)) and math.isfinite(R):
         return np.array([[float(R)]])
+    import control as ct
+
     if isinstance(R, (ct.StateSpace, ct.TransferFunction)):
         return R
     raise ParamsError(f"controller {R!r}: give a finite gain [N s/m] or a python-control system")
@@ -740,12 +745,13 @@ def analyse(p: Params, spec: UncertaintySpec, R, kind: str = "paper", omega=None
             Ts: float = 1e-3, pade_order: int = 1, fixed=(), progress=None, **sweep_kw) -> MuAnalysis:
     """Robust stability of F_act = R z_C_dot over spec.m_range with the trim-point LFR
     (kind "paper" or "reduced"); ``fixed`` names atoms held in range (skew mu); sweep_kw go
-    to qcar.robust.mu_sweep (e.g. refine_rounds)."""
+    to qcar.robust.mu_sweep (e.g. refine_rounds).  The result's destabilizing values are the
+    parameters' (delta_TP, delta_c, delta_d: worst_parameters), not Delta_act's all-pass."""
     spec.check(p)
     plant = plant or plant_lfr(p, spec, kind)
     cl = rs_setup(p, plant, spec, R, Ts=Ts, pade_order=pade_order)
     omega = DEFAULT_OMEGA if omega is None else np.asarray(omega, float)
-    res = robstab(cl, omega, fixed=fixed, progress=progress, **sweep_kw)
+    res = robstab(cl, omega, fixed=fixed, progress=progress, dynamic_values=False, **sweep_kw)
     return _mu_analysis(p, spec, plant, omega, res)
 
 
@@ -839,11 +845,11 @@ def zoh(sys, Ts: float):
 def sensed_plant(p: Params, plant: PlantLFR, spec: UncertaintySpec, sensors, pade_order: int = 1):
     """The continuous uncertain path from the drive's set-point u [N] to the measured sensors
     (in the order given): actuator (eq. 16) -> plant LFR -> each sensor's lag and delay."""
-    from qcar.robust import append, as_uncertain
+    from qcar.robust import append
 
     idx = [plant.outputs.index(n) for n in sensors]
     G = plant.sys[idx, 0:1] * actuator_lfr(p, spec, pade_order)
-    meas = append(*(as_uncertain(sensor_model(p, SENSOR_OF[n], pade_order)) for n in sensors))
+    meas = append(*(utf(*sensor_tf(p, SENSOR_OF[n], pade_order)) for n in sensors))
     return meas * G
 
 

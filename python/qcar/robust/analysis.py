@@ -20,7 +20,8 @@ import numpy as np
 
 from .mu import BlockStructure, MuInputError, MuResult, mu_sweep, mussv
 from .mu.intervals import CoverageCheck, LFTData, bilinear, check_coverage, cover
-from .uncertain import IllPosedError, UComplex, ULTIDyn, UReal, UncertainError, as_uncertain, lftdata
+from .uncertain import (IllPosedError, UComplex, ULTIDyn, UncertainError, UncertainSystem, UReal, _lft_parts,
+                        as_uncertain)
 
 __all__ = ["robstab", "check_certificate", "wcgain", "skew_mussv", "RobStabResult", "WcGainResult", "SkewMuResult",
            "allpass_interpolation"]
@@ -34,11 +35,8 @@ def _lft_matrices(sys):
     sys = as_uncertain(sys)
     if not sys.occ:
         raise UncertainError("the system has no uncertainty (nothing to analyse)")
-    M, blk, names = lftdata(sys)
-    if isinstance(M, np.ndarray):
-        A, B, C, D = np.zeros((0, 0)), np.zeros((0, M.shape[1])), np.zeros((M.shape[0], 0)), M
-    else:
-        A, B, C, D = M.A, M.B, M.C, M.D
+    M, blk, names = _lft_parts(sys)  # lftdata's M as matrices (no python-control system built)
+    A, B, C, D = M.A, M.B, M.C, M.D
     st = BlockStructure(blk)
     return A, B, C, D, blk, names, st.cols, st.rows, sys.dt, sys.uncertainty
 
@@ -90,6 +88,12 @@ def allpass_interpolation(X, omega):
 
     Each entry of u and of conj(v) is realised as +-|x| (a - s)/(a + s), an all-pass whose
     phase at omega is -2 atan(omega/a) (plus pi for the minus sign): any phase is reachable."""
+    out = _allpass(X, omega)
+    return out if isinstance(out, np.ndarray) else _to_ss(out)
+
+
+def _allpass(X, omega):
+    """allpass_interpolation's Delta as a matrix or a certain UncertainSystem (no python-control)."""
     U, sv, Vh = np.linalg.svd(np.atleast_2d(X))
     sigma, u, v = sv[0], U[:, 0], Vh[0].conj()
     if omega <= 0 or not np.isfinite(omega):
@@ -99,7 +103,7 @@ def allpass_interpolation(X, omega):
     col = _allpass_vector([abs(x) for x in u], [np.angle(x) for x in u], omega, column=True)
     row = _allpass_vector([abs(x) for x in v.conj()], [np.angle(x) for x in v.conj()], omega, column=False)
     out = as_uncertain(col) * row * sigma
-    return out.nominal if out.nstates == 0 else _to_ss(out)
+    return out.nominal if out.nstates == 0 else UncertainSystem(out.A.real, out.B.real, out.C.real, out.D.real, [])
 
 
 def _to_ss(u):
@@ -113,8 +117,6 @@ def _allpass_vector(mags, phases, omega, column):
     s = j omega is |x| e^{j phase}.  (a - s)/(a + s) has phase -2 atan(omega/a) in (-pi, 0);
     a sign flip adds pi, so every phase is reachable.  Realisation of one factor:
     x' = -a x + u, y = sign |x| (2 a x - u)."""
-    import control as ct
-
     n = len(mags)
     poles, gains, direct = [], [], np.zeros(n)
     idx = []
@@ -147,14 +149,15 @@ def _allpass_vector(mags, phases, omega, column):
             B[j, i] = 1.0
             C[0, j] = 2 * poles[j] * gains[j]
             D[0, i] = -gains[j]
-    return ct.ss(A, B, C, D) if k else D
+    return UncertainSystem(A, B, C, D, []) if k else D
 
 
 def _engineering_values(Delta, blk, names, atoms, omega, dt=0):
     """{name: value} from a normalised structured Delta (blocks in lftdata's order); for a
     discrete system (dt > 0) an ultidyn's value is discrete: the all-pass interpolating at the
     Tustin pre-image (2/dt) tan(omega dt/2) of z = e^{j omega dt}, mapped by Tustin (which keeps
-    it stable, all-pass and its value there)."""
+    it stable, all-pass and its value there).  A continuous ultidyn's value is a certain
+    UncertainSystem here; _public_values makes it the StateSpace the results report."""
     st = BlockStructure(blk)
     out = {}
     for b, ir, ic, name in zip(st.blocks, st.mcols, st.mrows, names):
@@ -171,12 +174,20 @@ def _engineering_values(Delta, blk, names, atoms, omega, dt=0):
 
 def _ultidyn_value(block, omega, dt):
     if not dt:
-        return allpass_interpolation(block, omega)
+        return _allpass(block, omega)
     import control as ct
 
     nu = 2 / dt * np.tan(omega * dt / 2) if np.isfinite(omega) else omega
     d = allpass_interpolation(block, nu)
     return ct.c2d(d, dt, method="tustin") if isinstance(d, ct.StateSpace) else d
+
+
+def _public_values(values, atoms, dynamic=True):
+    """{name: value} as results report them: an ultidyn's all-pass as a python-control
+    StateSpace; dynamic=False leaves the ultidyn values out (building a StateSpace imports
+    python-control, ~1 s, which a caller that needs only the parameters' values can skip)."""
+    return {n: _to_ss(v) if isinstance(v, UncertainSystem) else v for n, v in values.items()
+            if dynamic or not isinstance(atoms[n], ULTIDyn)}
 
 
 # --------------------------------------------------------------------------------------
@@ -199,7 +210,7 @@ class RobStabResult:
 _COVER_RTOL = 1e-3  # the proved bound may exceed the sweep's peak by this much (interval margin)
 
 
-def robstab(sys, omega=None, *, fixed=(), tol=1e-6, progress=None, guarantee=True, **mussv_kw):
+def robstab(sys, omega=None, *, fixed=(), tol=1e-6, progress=None, guarantee=True, dynamic_values=True, **mussv_kw):
     """Robust stability margin of an uncertain system (see module docstring).
 
     omega: frequency grid (rad/s; default from the poles, refined around peaks).
@@ -210,7 +221,10 @@ def robstab(sys, omega=None, *, fixed=(), tol=1e-6, progress=None, guarantee=Tru
     guarantee: prove the upper bound on mu (the margin's lower bound) on the whole frequency
         axis (the unit circle for a discrete system) with frequency intervals (see
         mu.intervals; with fixed atoms on the column-scaled skew-mu problem).
-        The result's guarantee field says which guarantee it carries."""
+        The result's guarantee field says which guarantee it carries.
+    dynamic_values: False leaves the ultidyn atoms out of ``destabilizing`` (each would be a
+        python-control StateSpace: ~1 s to import python-control for a caller that needs only
+        the parameters' values); ``verified`` is checked with them all the same."""
     A, B, C, D, blk, names, nw, nz, dt, atoms = _lft_matrices(sys)
     fixed = {fixed} if isinstance(fixed, str) else set(fixed)  # one name or several
     _check_robstab_options(omega, tol, guarantee)
@@ -273,6 +287,7 @@ def robstab(sys, omega=None, *, fixed=(), tol=1e-6, progress=None, guarantee=Tru
         destab = _engineering_values(Delta, blk, names, atoms, wl, dt)
         destab.update({n: atoms[n].value(0.0) for n in fixed if n not in destab})
         verified, growth = _verify_destabilising(sys, destab, dt, tol * (1 + wl))
+        destab = _public_values(destab, atoms, dynamic_values)
     return RobStabResult(lower, upper, wl, destab, verified, growth, True, sw, kind, coverage)
 
 
@@ -525,11 +540,10 @@ def _verify_destabilising(sys, values, dt, tol):
     """Evaluate the system at the values; True if a pole is on or right of the axis, or if
     the interconnection is ill-posed there (I - D Delta singular: a pole at infinity)."""
     try:
-        ev = as_uncertain(sys).evaluate(values)
+        ev = as_uncertain(sys)._evaluated(values)
     except IllPosedError:
         return True, float("inf")
-    Acl = ev.A if hasattr(ev, "A") else np.zeros((0, 0))
-    growth = _max_growth(np.asarray(Acl), dt)
+    growth = _max_growth(ev.A, dt)
     return bool(growth >= -tol), growth
 
 
@@ -675,5 +689,5 @@ def wcgain(sys, omega=None, *, rtol=2e-3, refine_rounds=6, progress=None, guaran
             lower, wl, delta = cand
     worst = {}
     if lower > 0 and delta is not None:
-        worst = _engineering_values(delta[:nw, :nz], blk, names, atoms, wl, dt)
+        worst = _public_values(_engineering_values(delta[:nw, :nz], blk, names, atoms, wl, dt), atoms)
     return WcGainResult(lower, max(upper, lower), wl, worst, sw.omega, sw.upper, sw.lower, kind, coverage)

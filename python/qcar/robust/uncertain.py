@@ -20,6 +20,7 @@ system (bode_plot, poles, interconnect, ...) raises UncertainUsageError saying w
 """
 from __future__ import annotations
 
+import sys as _sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -356,6 +357,11 @@ class UncertainSystem:
         """Substitute values by name (engineering units; for an ultidyn a matrix or a stable
         python-control system).  Atoms not named keep being uncertain; if none is left the
         result is a plain numpy array (static) or a python-control StateSpace."""
+        return _finish(self._evaluated(values))
+
+    def _evaluated(self, values):
+        """evaluate's result as an UncertainSystem even when nothing uncertain is left (its
+        matrices, real where evaluate's are, without building a python-control system)."""
         if not isinstance(values, dict):
             raise UncertainError(f"values must be a dict {{name: value}}, got {type(values).__name__} (an "
                                  "UncertainSystem is called with the uncertain values; for its frequency response "
@@ -364,7 +370,8 @@ class UncertainSystem:
         unknown = sorted(set(values) - set(known))
         if unknown:
             raise UncertainError(f"unknown uncertain name(s) {unknown}; this object has {sorted(known)}")
-        return _substitute(self, {n: known[n].check(v) for n, v in values.items()})
+        out = _substitute(self, {n: known[n].check(v) for n, v in values.items()})
+        return _real_system(out) if not out.occ and out.nstates else out
 
     __call__ = evaluate
 
@@ -401,15 +408,16 @@ def as_uncertain(obj):
     """Numbers, numpy arrays, python-control StateSpace/TransferFunction -> UncertainSystem."""
     if isinstance(obj, UncertainSystem):
         return obj
-    import control as ct
-
-    if isinstance(obj, ct.TransferFunction):
+    # A python-control object exists only once python-control is imported: don't import it
+    # (~1 s) to learn that a number or an array is not one.
+    ct = _sys.modules.get("control")
+    if ct is not None and isinstance(obj, ct.TransferFunction):
         # A SISO transfer function is realised from its own coefficients (scipy's companion form):
         # with slycot installed python-control would use TD04AD, whose balanced realisation of a
         # biproper 100((s+1)/(0.001s+1))^3 (D = 1e11) is off by 8e-4 at low frequency, against 8e-8.
         siso = obj.ninputs == 1 and obj.noutputs == 1
         obj = ct.tf2ss(obj, method="scipy") if siso else ct.ss(obj)
-    if isinstance(obj, ct.StateSpace):
+    if ct is not None and isinstance(obj, ct.StateSpace):
         dt = obj.dt if obj.dt not in (None, True) else 0
         return UncertainSystem(obj.A, obj.B, obj.C, obj.D, [], dt)
     D = np.asarray(obj)
@@ -672,7 +680,7 @@ def _substitute(sys, values):
     sub = [i for i, o in enumerate(sys.occ) if o[0].name in values]
     keep = [i for i, o in enumerate(sys.occ) if o[0].name not in values]
     if not sub:
-        return _finish(sys)
+        return sys
     wk = np.concatenate([ranges[i][0] for i in keep] + [np.zeros(0, int)]).astype(int)
     zk = np.concatenate([ranges[i][1] for i in keep] + [np.zeros(0, int)]).astype(int)
     ws = np.concatenate([ranges[i][0] for i in sub]).astype(int)
@@ -696,7 +704,7 @@ def _substitute(sys, values):
     K[nws + m :, :nzs] = np.eye(nzs)  # z_s -> Delta inputs
     Tout = np.zeros((n, no))
     Tout[:, nzs : nzs + n] = np.eye(n)
-    return _finish(_interconnect(s, Tin, K, Tout))
+    return _interconnect(s, Tin, K, Tout)
 
 
 def _close_with(sys, values):
@@ -705,7 +713,7 @@ def _close_with(sys, values):
     for name, atom in sys.uncertainty.items():
         if name not in vals:
             vals[name] = np.zeros((atom.ny, atom.nu)) if isinstance(atom, ULTIDyn) else atom.value(0.0)
-    return _substitute(sys, vals)
+    return _finish(_substitute(sys, vals))
 
 
 def _finish(sys):
@@ -714,13 +722,20 @@ def _finish(sys):
         return sys
     if sys.nstates == 0:
         return sys.D.copy()
+    sys = _real_system(sys)
+    if any(np.iscomplexobj(m) for m in (sys.A, sys.B, sys.C, sys.D)):
+        return sys  # complex-valued system (a ucomplex value): keep the matrices
     import control as ct
 
-    if np.iscomplexobj(sys.A) or np.iscomplexobj(sys.B) or np.iscomplexobj(sys.C) or np.iscomplexobj(sys.D):
-        if max(np.abs(m.imag).max(initial=0) for m in (sys.A, sys.B, sys.C, sys.D)) > 0:
-            return sys  # complex-valued system (a ucomplex value): keep the matrices
-        sys = UncertainSystem(sys.A.real, sys.B.real, sys.C.real, sys.D.real, [], sys.dt)
     return ct.ss(sys.A, sys.B, sys.C, sys.D, sys.dt if sys.dt else 0)
+
+
+def _real_system(sys):
+    """sys with real matrices if every imaginary part is 0."""
+    ms = (sys.A, sys.B, sys.C, sys.D)
+    if any(np.iscomplexobj(m) for m in ms) and max(np.abs(m.imag).max(initial=0) for m in ms) == 0:
+        return UncertainSystem(*(m.real for m in ms), sys.occ, sys.dt)
+    return sys
 
 
 def lftdata(sys):
@@ -729,6 +744,13 @@ def lftdata(sys):
     (normalised uncertainty), names the atom name of each block row.  Several occurrences
     of a scalar atom are one repeated block; each ultidyn occurrence is its own full block
     (a repeated full block is not supported: treating copies as independent is conservative)."""
+    M, blk, names = _lft_parts(sys)
+    return _finish(M), blk, names
+
+
+def _lft_parts(sys):
+    """lftdata with M as a certain UncertainSystem (its A, B, C, D): no python-control system
+    is built, for the analyses that only need the matrices."""
     sys = as_uncertain(sys)
     ranges = _channel_ranges(sys)
     order, blk, names = [], [], []
@@ -750,8 +772,7 @@ def lftdata(sys):
     icol = np.concatenate([wi, sys.nw + np.arange(sys.ninputs)])
     orow = np.concatenate([zi, sys.nz + np.arange(sys.noutputs)])
     re = UncertainSystem(sys.A, sys.B[:, icol], sys.C[orow], sys.D[np.ix_(orow, icol)], [], sys.dt)
-    M = _finish(re)
-    return M, np.array(blk, int).reshape(-1, 2), names
+    return (re if re.nstates == 0 else _real_system(re)), np.array(blk, int).reshape(-1, 2), names
 
 
 def usubs(sys, values=None, **named):

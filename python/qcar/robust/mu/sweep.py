@@ -1,6 +1,7 @@
 """mu over frequency: a grid refined around the peaks."""
 from __future__ import annotations
 
+import sys as _sys
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -65,15 +66,16 @@ def mu_sweep(sys, blk, omega=None, *, refine_rounds=10, n_peaks=3, lower="peaks"
     iteration count until no screened value exceeds the largest re-optimised one, so the
     peak is as tight as a full run at every point while far-below-peak points stay cheap
     (None: full iterations everywhere)."""
-    import control as ct
-
+    # sys can be a python-control system only if python-control is imported (robstab passes a
+    # callable: importing it here would cost ~1 s for nothing)
+    ct = _sys.modules.get("control")
     screening = solver is None and screen_maxiter is not None
     solver = solver or mussv
     full_kw = dict(mussv_kw)
     screen_kw = {**mussv_kw, "maxiter": min(screen_maxiter, mussv_kw.get("maxiter", 300))} if screening else full_kw
 
-    is_lti = isinstance(sys, ct.LTI)
-    if omega is None and isinstance(sys, ct.FrequencyResponseData):
+    is_lti = ct is not None and isinstance(sys, ct.LTI)
+    if omega is None and is_lti and isinstance(sys, ct.FrequencyResponseData):
         omega = np.asarray(sys.omega)
     if omega is None:
         omega = _default_grid(sys) if is_lti else None
