@@ -348,11 +348,12 @@ def _default_masses(spec, n):
 
 
 def paper_lfr(p: Params, spec: UncertaintySpec, outputs=("z_C_dot",), inputs=("F_act",), n_points: int = 5,
-              order: int = 2, check_points: int = 221) -> PlantLFR:
+              order: int = 2, check_points: int = 221, check: TrimData | None = None) -> PlantLFR:
     """Eq. (20): every varying entry of S gets its own rational function of delta_TP (order
     ``order`` repetitions) for alpha and, where delta_c/delta_d enter, one delta_c/delta_d
     channel followed by another rational function for beta.  Fitted on n_points trim points
-    (the paper: five), the error reported on check_points masses."""
+    (the paper: five), the error reported on check_points masses (or on ``check``: trim_data of
+    the same outputs and inputs, when the caller has it already)."""
     data = trim_data(p, spec, _default_masses(spec, n_points), outputs, inputs)
     fits = fit_entries(data, order)
     at = _atoms()
@@ -371,7 +372,8 @@ def paper_lfr(p: Params, spec: UncertaintySpec, outputs=("z_C_dot",), inputs=("F
             idx, c, d = _add_function(b, f, src_w=wu, atom=at[TP])
             _route(b, i, idx, c, d, src_w=wu)
     sys = _to_system(b, len(STATES))
-    check = trim_data(p, spec, _default_masses(spec, check_points), outputs, inputs)
+    if check is None:
+        check = trim_data(p, spec, _default_masses(spec, check_points), outputs, inputs)
     return PlantLFR(sys, list(outputs), list(inputs), spec, "paper", _sizes(b.occ), fit_report(fits, check))
 
 
@@ -438,8 +440,10 @@ def _refine_bc(A, B, C, P0, d, F, sweeps=6):
 
 
 def _eval_real(A, B, C, P0, d):
+    """P0 + C d (I - d A)^-1 B at one delta, or at an array of them (one solve for the stack)."""
     n = A.shape[0]
-    return P0 + (C @ np.linalg.solve(np.eye(n) - d * A, d * B) if n else 0.0)
+    d = np.asarray(d, float)[..., None, None]
+    return P0 + (C @ np.linalg.solve(np.eye(n) - d * A, d * B) if n else 0.0 * d)
 
 
 WELL_POSED_RADIUS = 0.8  # LFR poles in delta_TP must lie beyond |delta| = 1.25
@@ -471,7 +475,7 @@ def _reduced_matrix_fit(dl, F, dcheck, Fcheck, target, max_degree=8):
             P0s, Bs, Cs = _refine_bc(A, Bs, Cs, coef[0], dl, Fs)  # on the fit points, not the check grid
             P0 = P0s * sr[:, None] * sc[None, :]
             B, C = Bs * sc[None, :], Cs * sr[:, None]
-            err = np.max([np.abs(_eval_real(A, B, C, P0, d) - Fcheck[j]) for j, d in enumerate(dcheck)], axis=0)
+            err = np.abs(_eval_real(A, B, C, P0, dcheck) - Fcheck).max(axis=0)
             rel = err / ent
             if best is None or rel.max() < best[4].max():
                 best = (P0, A, B, C, rel)
@@ -492,11 +496,11 @@ def reduced_lfr(p: Params, spec: UncertaintySpec, outputs=("z_C_dot",), inputs=(
     and realised with the smallest Ho-Kalman order whose error, relative to each entry's
     largest value on a check_points grid, stays below ``target`` (default: the largest such
     error of the paper's LFR, i.e. the same accuracy)."""
+    check = trim_data(p, spec, _default_masses(spec, check_points), outputs, inputs)
     if target is None:
-        paper = paper or paper_lfr(p, spec, outputs, inputs, check_points=check_points)
+        paper = paper or paper_lfr(p, spec, outputs, inputs, check=check)
         target = max(r["max_rel"] for r in paper.report)
     data = trim_data(p, spec, _default_masses(spec, n_points), outputs, inputs)
-    check = trim_data(p, spec, _default_masses(spec, check_points), outputs, inputs)
     no, nv = data.alpha.shape[1:]
     at = _atoms()
     # delta_c / delta_d channels: one per nonzero column of beta
