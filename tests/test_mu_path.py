@@ -110,3 +110,25 @@ def test_the_loop_without_python_control_is_the_python_control_one():
     assert isinstance(ro.destabilizing["Delta_act"], ct.StateSpace)
     assert set(ro.destabilizing) - set(rn.destabilizing) == {"Delta_act"}
     assert rn.destabilizing["delta_TP"] == pytest.approx(ro.destabilizing["delta_TP"], rel=1e-6)
+
+
+@pytest.mark.parametrize("R,eta,input_unc", [(-7000.0, 0.0, 0.05), (-5000.0, 0.4, 0.2)])
+def test_prescreen_gives_the_same_bounds_with_fewer_screened_frequencies(R, eta, input_unc):
+    """qcar mu's printed verdict uses mu_sweep(prescreen=True): the frequencies whose balanced-frame
+    bound is below the best full one are not screened further; the peak bounds are the same."""
+    spec = U.UncertaintySpec(m_range=(45.0, 125.0), eta_c=eta, eta_d=eta, input_unc=input_unc)
+    plant = U.plant_lfr(P, spec, "reduced")
+    runs = {pre: U.analyse(P, spec, R, plant=plant, prescreen=pre) for pre in (False, True)}
+    a, b = runs[False], runs[True]
+    assert b.mu_upper_peak == pytest.approx(a.mu_upper_peak, rel=1e-9)
+    assert b.mu_lower_peak == pytest.approx(a.mu_lower_peak, rel=1e-9)
+    assert b.result.guarantee == a.result.guarantee == "whole frequency axis" and b.result.verified
+    assert b.critical_frequency == pytest.approx(a.critical_frequency, rel=1e-9)
+    assert b.worst["m_C"] == pytest.approx(a.worst["m_C"], rel=1e-6)
+    # every frequency's bound stays a valid upper bound: at least the lower bound where both exist,
+    # and looser (frame only) or equal where it was not screened
+    assert np.all(b.upper >= np.nan_to_num(b.lower) * (1 - 1e-12))
+    common = np.intersect1d(a.omega, b.omega)
+    ua = dict(zip(a.omega, a.upper))
+    ub = dict(zip(b.omega, b.upper))
+    assert sum(ub[w] > ua[w] * (1 + 1e-9) for w in common) > len(common) // 2  # most were not screened

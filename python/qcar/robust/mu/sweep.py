@@ -46,7 +46,7 @@ def frequency_response(sys, omega):
 
 
 def mu_sweep(sys, blk, omega=None, *, refine_rounds=10, n_peaks=3, lower="peaks", progress=None,
-             solver=None, freq_rtol=1e-4, screen_maxiter=40, **mussv_kw):
+             solver=None, freq_rtol=1e-4, screen_maxiter=40, prescreen=False, **mussv_kw):
     """mussv over frequency with a grid that refines itself around the peaks.
 
     sys: python-control StateSpace/TransferFunction (its frequency response is the M
@@ -65,7 +65,12 @@ def mu_sweep(sys, blk, omega=None, *, refine_rounds=10, n_peaks=3, lower="peaks"
     (a valid but looser bound); then, largest first, frequencies are re-optimised with the full
     iteration count until no screened value exceeds the largest re-optimised one, so the
     peak is as tight as a full run at every point while far-below-peak points stay cheap
-    (None: full iterations everywhere)."""
+    (None: full iterations everywhere).
+    prescreen: with screening (and lower not True), bound every frequency first by its balanced
+    frame alone (maxiter 0: ~1/5 of the screening's cost), and screen only the frequencies whose
+    bound is above the best full one (before there is one, the largest first), as the full
+    optimisation does with screened ones: the points fully optimised, hence the peak, are the
+    same; points far below the peak keep the looser (valid) frame bound and its scalings."""
     # sys can be a python-control system only if python-control is imported (robstab passes a
     # callable: importing it here would cost ~1 s for nothing)
     ct = _sys.modules.get("control")
@@ -73,6 +78,7 @@ def mu_sweep(sys, blk, omega=None, *, refine_rounds=10, n_peaks=3, lower="peaks"
     solver = solver or mussv
     full_kw = dict(mussv_kw)
     screen_kw = {**mussv_kw, "maxiter": min(screen_maxiter, mussv_kw.get("maxiter", 300))} if screening else full_kw
+    prescreen = bool(prescreen) and screening and lower is not True
 
     is_lti = ct is not None and isinstance(sys, ct.LTI)
     if omega is None and is_lti and isinstance(sys, ct.FrequencyResponseData):
@@ -88,15 +94,17 @@ def mu_sweep(sys, blk, omega=None, *, refine_rounds=10, n_peaks=3, lower="peaks"
     response = (lambda ws: frequency_response(sys, ws)) if is_lti else sys
 
     polished = set()  # frequencies bounded with the full iteration count
+    framed = set()  # frequencies bounded by the balanced frame only (prescreen), not screened yet
     truncated = [False]  # some lower-bound search stopped at max_time
     certs = {}  # frequency -> (bound, (D_l, D_r, G)) certifying it (solvers with scalings only)
 
-    def evaluate(ws, with_lower, full=not screening):
+    def evaluate(ws, with_lower, full=not screening, frame_only=False):
         ws = np.array([w for w in ws if w not in store or (with_lower and np.isnan(store[w][1]))
-                       or (full and w not in polished)])
+                       or (full and w not in polished) or (not frame_only and w in framed)])
         if ws.size == 0:
             return
-        res = solver(response(ws), blk, lower=with_lower, progress=progress, **(full_kw if full else screen_kw))
+        kw = full_kw if full else {**screen_kw, "maxiter": 0} if frame_only else screen_kw
+        res = solver(response(ws), blk, lower=with_lower, progress=progress, **kw)
         truncated[0] |= bool(np.any(getattr(res, "lower_truncated", False)))
         for i, w in enumerate(ws):
             lo = res.lower[i] if with_lower else (store[w][1] if w in store else np.nan)
@@ -108,6 +116,7 @@ def mu_sweep(sys, blk, omega=None, *, refine_rounds=10, n_peaks=3, lower="peaks"
                 certs[w] = (float(res.upper[i]), (sc.D_l[i], sc.D_r[i], sc.G[i]))
             if full:
                 polished.add(w)
+            (framed.add if frame_only else framed.discard)(w)
 
     def polish():
         # re-optimise, largest screened bound first, until none exceeds the best full bound
@@ -117,9 +126,12 @@ def mu_sweep(sys, blk, omega=None, *, refine_rounds=10, n_peaks=3, lower="peaks"
                           key=lambda w: -store[w][0])[:4]
             if not todo:
                 return
-            evaluate(todo, False, full=True)
+            if framed.intersection(todo):  # screen first: all frame-only points above the best full bound
+                evaluate([w for w in framed if store[w][0] > peak] if np.isfinite(peak) else todo, False)
+            else:
+                evaluate(todo, False, full=True)
 
-    evaluate(omega, lower is True)
+    evaluate(omega, lower is True, frame_only=prescreen)
     polish()
     fr = is_lti and isinstance(sys, ct.FrequencyResponseData)
     for _ in range(0 if fr else refine_rounds):
@@ -134,7 +146,7 @@ def mu_sweep(sys, blk, omega=None, *, refine_rounds=10, n_peaks=3, lower="peaks"
             new.extend(np.geomspace(lo_w, hi_w, 7)[1:-1] if lo_w > 0 else np.linspace(lo_w, hi_w, 7)[1:-1])
         if not new:
             break
-        evaluate(new, lower is True)
+        evaluate(new, lower is True, frame_only=prescreen)
         polish()
     ws = np.array(sorted(store))
     if lower == "peaks":
