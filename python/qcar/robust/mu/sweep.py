@@ -153,13 +153,17 @@ def mu_sweep(sys, blk, omega=None, *, refine_rounds=10, n_peaks=3, lower="peaks"
         # The lower bound's own peak can sit beside the upper bound's (real-mu lower bounds are not
         # smooth; on the suspension model 0.61 at the upper peak, 0.83 at 4 % higher frequency):
         # evaluate it at each peak and at up to 8 more grid points within 10 % of its frequency.
+        # Peaks largest first: a point whose upper bound is already below the best verified lower
+        # bound cannot hold the peak lower bound, so its (costly) lower bound is skipped (on the
+        # paper LFR a secondary peak at a third of the main one took 2/3 of the lower bounds' time).
         ub = np.array([store[w][0] for w in ws])
-        near = set()
+        best = -np.inf
         for k in _local_maxima(ub)[:n_peaks]:
             band = np.flatnonzero((ws >= ws[k] / 1.1) & (ws <= ws[k] * 1.1))
-            near.add(k)
-            near.update(band[np.linspace(0, len(band) - 1, min(len(band), 8)).round().astype(int)])
-        evaluate(ws[sorted(near)], True, full=True)
+            near = {k, *band[np.linspace(0, len(band) - 1, min(len(band), 8)).round().astype(int)]}
+            for part in ([k], sorted(near - {k})):  # the peak itself first: it sets the floor for its band
+                evaluate(ws[[i for i in part if ub[i] > best]], True, full=True)
+                best = max([best] + [store[w][1] for w in ws[part] if np.isfinite(store[w][1])])
     ub = np.array([store[w][0] for w in ws])
     lb = np.array([store[w][1] for w in ws])
     ku = int(np.argmax(ub))
