@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import statistics
 import subprocess
 import sys
@@ -54,11 +55,20 @@ def mu_args(gain, lfr):
     return ["-m", "qcar.cli", "mu", "--gain", f"{gain:g}", "--mass", "45:125"] + (["--lfr", "paper"] if lfr == "paper" else [])
 
 
-def timed(python, args, env=None):
-    """Wall time of one subprocess (output discarded; its failure is an error)."""
+def timed(python, args, env=None, output=None):
+    """Wall time of one subprocess (its failure is an error); its stdout is appended to ``output``."""
     t = time.perf_counter()
-    subprocess.run([python, *args], check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
-    return time.perf_counter() - t
+    r = subprocess.run([python, *args], check=True, capture_output=True, text=True, env=env)
+    dt = time.perf_counter() - t
+    if output is not None:
+        output.append(r.stdout)
+    return dt
+
+
+def printed_bounds(text):
+    """The (upper, lower) peaks `qcar mu` prints, as printed (4 decimals)."""
+    m = re.search(r"mu upper peak ([0-9.]+), lower peak ([0-9.]+)", text)
+    return float(m.group(1)), float(m.group(2))
 
 
 def json_bounds(python, gain, lfr):
@@ -71,16 +81,19 @@ def against_baseline(base_py, gain, lfr, repeats):
     """The whole command (and start-up) of this tree against the tree of ``base_py``, in
     alternating runs; medians."""
     new_py = sys.executable
-    tb, tn = [], []
+    tb, tn, ob, on = [], [], [], []
     for _ in range(repeats):
-        tb.append(timed(base_py, mu_args(gain, lfr)))
-        tn.append(timed(new_py, mu_args(gain, lfr)))
+        tb.append(timed(base_py, mu_args(gain, lfr), output=ob))
+        tn.append(timed(new_py, mu_args(gain, lfr), output=on))
     mb, mn = statistics.median(tb), statistics.median(tn)
+    pb, pn = {printed_bounds(o) for o in ob}, {printed_bounds(o) for o in on}
     (ub, lb), (un, ln) = json_bounds(base_py, gain, lfr), json_bounds(new_py, gain, lfr)
     print(f"qcar mu --gain {gain:g} --mass 45:125 ({lfr} LFR), whole command, median of {repeats} alternating runs")
-    print(f"  baseline {base_py}: {mb:6.2f} s  (runs {', '.join(f'{t:.2f}' for t in tb)})  mu upper {ub:.5f} lower {lb:.5f}")
-    print(f"  this tree {new_py}: {mn:6.2f} s  (runs {', '.join(f'{t:.2f}' for t in tn)})  mu upper {un:.5f} lower {ln:.5f}")
-    print(f"  ratio {mb / mn:.2f}; upper differs by {un / ub - 1:+.3%}, lower by {ln / lb - 1:+.3%}")
+    for name, py, m, ts, pr, (u, lo) in (("baseline", base_py, mb, tb, pb, (ub, lb)),
+                                         ("this tree", new_py, mn, tn, pn, (un, ln))):
+        print(f"  {name} {py}: {m:6.2f} s  (runs {', '.join(f'{t:.2f}' for t in ts)})  printed (upper, lower) "
+              f"{sorted(pr)}; --json upper {u:.6f} lower {lo:.6f}")
+    print(f"  ratio {mb / mn:.2f}; --json upper differs by {un / ub - 1:+.3%}, lower by {ln / lb - 1:+.3%}")
     rows = [("qcar --help", ["-m", "qcar.cli", "--help"]),
             ("qcar simulate --duration 0.1", ["-m", "qcar.cli", "simulate", "--duration", "0.1"]),
             ("interpreter start (python -c pass)", ["-c", "pass"]),
