@@ -52,6 +52,10 @@ def test_help_and_other_verbs_import_no_verb_modules():
     assert _offending(modules) == [] and not {"qcar.mu_cli", "qcar.uncertainty", "scipy"} & modules
     rc, out, modules = _loaded_after(["trim", "--mass", "45"])
     assert rc == 0 and "phi0" in out and _offending(modules) == []
+    # a simulation that prints its table needs the plant, not matplotlib, python-control or the bus
+    rc, out, modules = _loaded_after(["simulate", "--duration", "0.1"])
+    assert rc == 0 and "RMS z_C" in out and "qcar.plant" in modules
+    assert not [m for m in modules if m.split(".")[0] in ("matplotlib", "control", "can", "cantools")]
 
 
 def test_each_verb_gets_the_options_of_the_full_parser():

@@ -9,8 +9,6 @@ import shutil
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from qcar.outfiles import write_table
 
 __all__ = ["main", "parse_masses"]
@@ -72,6 +70,8 @@ def _check_threads(value):
 
 def _jsonable(v):
     """numpy and Python scalars as JSON's own types (a bool stays a bool, not "False")."""
+    import numpy as np  # (here: qcar --help and the verbs that print no JSON do not need numpy)
+
     if isinstance(v, (bool, np.bool_)):
         return bool(v)
     if isinstance(v, (int, float, np.integer, np.floating)):

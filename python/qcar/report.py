@@ -3,10 +3,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+def _pyplot():
+    """matplotlib.pyplot on the Agg backend (no screen), imported on first use: the text reports
+    (metrics_table, compare_table) that qcar simulate and compare print do not need its ~0.5 s."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
 
 
 def _save(fig, path, option: str = "--plot") -> None:
@@ -17,12 +23,12 @@ def _save(fig, path, option: str = "--plot") -> None:
         with atomic_path(path, option) as tmp:
             fig.savefig(tmp, dpi=130, bbox_inches="tight", format=Path(path).suffix.lstrip(".") or "png")
     finally:
-        plt.close(fig)
+        _pyplot().close(fig)
 
 
 def plot_passive_vs_active(passive, active, path, title="", signal="z_C") -> None:
     """Paper Fig. 8 style: chassis displacement z_C(t) (deviation from the trim), passive vs active."""
-    fig, ax = plt.subplots(figsize=(8, 3.6))
+    fig, ax = _pyplot().subplots(figsize=(8, 3.6))
     for res, label, style in ((passive, "passive", "-"), (active, f"active ({active.controller})", "-")):
         ax.plot(res.t, 1e3 * (res[signal] - res[signal][0]), style, lw=1.0, label=label)
     ax.set_xlabel("t [s]")
@@ -54,7 +60,7 @@ def plot_mu_bounds(curves, path, title="") -> None:
     elsewhere) is drawn as dashed pieces through its points, broken where it was not computed."""
     import numpy as np
 
-    fig, ax = plt.subplots(figsize=(7, 3.8))
+    fig, ax = _pyplot().subplots(figsize=(7, 3.8))
     for label, omega, upper, lower in curves:
         w = np.asarray(omega, float)
         up, lo = np.asarray(upper, float), np.asarray(lower, float)
@@ -76,7 +82,7 @@ def plot_trim_fit(delta_pts, y_pts, delta_dense, y_dense, y_fit, path, title="",
     """Paper Fig. 5 style: one system-matrix entry over delta_TP: the trim points (x), the
     rational fit (solid) and the exact linearisation on a dense grid (dotted).  ``mass_axis``:
     (delta -> kg, kg -> delta) for a top axis in chassis mass."""
-    fig, ax = plt.subplots(figsize=(6.5, 3.9))
+    fig, ax = _pyplot().subplots(figsize=(6.5, 3.9))
     ax.plot(delta_dense, y_fit, "-", label="rational fit")
     ax.plot(delta_dense, y_dense, ":", label="direct linearisation")
     ax.plot(delta_pts, y_pts, "x", ms=8, mew=2, label="trim points (fitted)")
@@ -95,7 +101,7 @@ def plot_compare_time(comparison, road: str, path, signal: str = "z_C", title: s
     """Paper Fig. 8 style, overlaid: signal(t) - signal(0) of every controller, one panel per mass
     (the first seed of a random road)."""
     masses = comparison.masses
-    fig, axes = plt.subplots(len(masses), 1, figsize=(8, 2.4 * len(masses)), sharex=True, squeeze=False)
+    fig, axes = _pyplot().subplots(len(masses), 1, figsize=(8, 2.4 * len(masses)), sharex=True, squeeze=False)
     scale, unit = (1e3, "mm") if signal in ("z_C", "travel", "z_R", "z_W") else (1.0, "")
     for ax, m in zip(axes[:, 0], masses):
         for c in comparison.controllers:
@@ -115,7 +121,7 @@ def plot_rms_vs_mass(comparison, path, metric: str = "rms_acc", label: str = "RM
     import numpy as np
 
     roads = comparison.roads
-    fig, axes = plt.subplots(1, len(roads), figsize=(5 * len(roads), 3.6), squeeze=False)
+    fig, axes = _pyplot().subplots(1, len(roads), figsize=(5 * len(roads), 3.6), squeeze=False)
     for ax, road in zip(axes[0], roads):
         for c in comparison.controllers:
             mean, lo, hi = [], [], []
