@@ -12,7 +12,7 @@ import qcar
 from qcar import uncertainty as U
 from qcar.cli import build_parser
 from qcar.linear import actuator_model, loop_delay_model, pade_coefficients, sensor_model
-from qcar.robust import as_uncertain, lft, robstab, ultidyn, vstack
+from qcar.robust import UncertainError, as_uncertain, lft, robstab, ultidyn, vstack
 from qcar.robust.analysis import _freq_resp, _lft_matrices
 
 P = qcar.Params.testrig()
@@ -114,6 +114,8 @@ def test_the_loop_without_python_control_is_the_python_control_one():
     assert isinstance(ro.destabilizing["Delta_act"], ct.StateSpace)
     assert set(ro.destabilizing) - set(rn.destabilizing) == {"Delta_act"}
     assert rn.destabilizing["delta_TP"] == pytest.approx(ro.destabilizing["delta_TP"], rel=1e-6)
+    with pytest.raises(UncertainError, match="dynamic_values must be True or False, got 'no'"):
+        robstab(new, omega, dynamic_values="no")
 
 
 @pytest.mark.parametrize("R,eta,input_unc", [(-7000.0, 0.0, 0.05), (-5000.0, 0.4, 0.2)])

@@ -227,7 +227,7 @@ def robstab(sys, omega=None, *, fixed=(), tol=1e-6, progress=None, guarantee=Tru
         the parameters' values); ``verified`` is checked with them all the same."""
     A, B, C, D, blk, names, nw, nz, dt, atoms = _lft_matrices(sys)
     fixed = {fixed} if isinstance(fixed, str) else set(fixed)  # one name or several
-    _check_robstab_options(omega, tol, guarantee)
+    _check_robstab_options(omega, tol, guarantee, dynamic_values)
     if fixed - set(names):
         raise UncertainError(f"fixed names {sorted(fixed - set(names))} are not atoms of this system ({sorted(set(names))})")
     if not _stable(A, dt):
@@ -291,7 +291,7 @@ def robstab(sys, omega=None, *, fixed=(), tol=1e-6, progress=None, guarantee=Tru
     return RobStabResult(lower, upper, wl, destab, verified, growth, True, sw, kind, coverage)
 
 
-def _check_robstab_options(omega, tol, guarantee):
+def _check_robstab_options(omega, tol, guarantee, dynamic_values=True):
     """One clear UncertainError per bad keyword argument of robstab."""
     if omega is not None:
         w = np.asarray(omega)
@@ -300,8 +300,9 @@ def _check_robstab_options(omega, tol, guarantee):
             raise UncertainError(f"omega must be a non-empty 1-D array of finite frequencies >= 0 (rad/s), got {omega!r}")
     if isinstance(tol, bool) or not isinstance(tol, (int, float, np.integer, np.floating)) or not np.isfinite(tol) or tol < 0:
         raise UncertainError(f"tol must be a finite number >= 0, got {tol!r}")
-    if not isinstance(guarantee, (bool, np.bool_)):
-        raise UncertainError(f"guarantee must be True or False, got {guarantee!r}")
+    for name, v in (("guarantee", guarantee), ("dynamic_values", dynamic_values)):
+        if not isinstance(v, (bool, np.bool_)):
+            raise UncertainError(f"{name} must be True or False, got {v!r}")
 
 
 def _coverage_data(A, B, C, D, dt):
