@@ -15,17 +15,14 @@ reference (today's implementation, kept callable as ``use_engine("python")``), i
      interpreter (its venv's python, which imports its own qcar); the bounds of both from one
      --json run each; plus the start-up of `qcar --help` and a short `qcar simulate`, and the
      fixed costs (interpreter start, `import control`, the imports of the mu path).
-     `--baseline` runs only this part.
+     `--baseline` runs only this part: bench/bench_mu_speed.py --baseline OTHER/.venv/bin/python --repeats 5
 
     .venv/bin/python bench/bench_mu_speed.py [--repeats 1] [--lfr reduced|paper] [--lmi] [--no-cli] [--wcgain]
-    .venv/bin/python bench/bench_mu_speed.py --baseline OTHER_TREE/.venv/bin/python [--repeats 5]
 """
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import re
 import statistics
 import subprocess
 import sys
@@ -67,11 +64,15 @@ def timed(python, args, env=None, output=None):
 
 def printed_bounds(text):
     """The (upper, lower) peaks `qcar mu` prints, as printed (4 decimals)."""
+    import re
+
     m = re.search(r"mu upper peak ([0-9.]+), lower peak ([0-9.]+)", text)
     return float(m.group(1)), float(m.group(2))
 
 
 def json_bounds(python, gain, lfr):
+    import json
+
     out = subprocess.run([python, *mu_args(gain, lfr), "--json"], check=True, capture_output=True, text=True).stdout
     o = json.loads(out)
     return o["mu_upper_peak"], o["mu_lower_peak"]
@@ -117,14 +118,14 @@ def one_matrix(Ms, blk, engine, **kw):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--baseline", metavar="PYTHON",
+                    help="only the whole command against the qcar of another tree, run by this interpreter")
     ap.add_argument("--gain", type=float, default=-7000.0)
     ap.add_argument("--lfr", choices=("reduced", "paper"), default="reduced")
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--lmi", action="store_true", help="also time the cvxpy LMI bound at the 15 matrices")
     ap.add_argument("--no-cli", action="store_true", help="skip the whole-command runs")
     ap.add_argument("--wcgain", action="store_true", help="also time wcgain on a 4-state, 3-parameter system")
-    ap.add_argument("--baseline", metavar="PYTHON",
-                    help="only the whole command against the qcar of another tree, run by this interpreter")
     a = ap.parse_args(argv)
     if a.baseline:
         return against_baseline(a.baseline, a.gain, a.lfr, a.repeats)
