@@ -10,6 +10,12 @@ reference (today's implementation, kept callable as ``use_engine("python")``), i
   4. (--lmi) the cvxpy LMI upper bound at the same matrices (on the balanced frame);
   5. (--wcgain) wcgain on a 4-state, 3-parameter system (two lightly damped second-order
      sections in series, uncertain damping and stiffness), both engines.
+  6. (--baseline PYTHON) the whole command against another tree of qcar, alternating runs, as
+     issue 11 asks ("today's time on the same machine in the same run"): PYTHON is that tree's
+     interpreter (its venv's python, which imports its own qcar); the bounds of both from one
+     --json run each; plus the start-up of `qcar --help` and a short `qcar simulate`, and the
+     fixed costs (interpreter start, `import control`, the imports of the mu path).
+     `--baseline` runs only this part: bench/bench_mu_speed.py --baseline OTHER/.venv/bin/python --repeats 5
 
     .venv/bin/python bench/bench_mu_speed.py [--repeats 1] [--lfr reduced|paper] [--lmi] [--no-cli] [--wcgain]
 """
@@ -39,13 +45,66 @@ def analysis(p, spec, plant, R, omega, engine, **kw):
 
 
 def command(gain, lfr, engine):
-    env = {**os.environ, "QCAR_MU_ENGINE": engine}
-    args = [sys.executable, "-m", "qcar.cli", "mu", "--gain", f"{gain:g}", "--mass", "45:125"]
-    if lfr == "paper":
-        args += ["--lfr", "paper"]
+    return timed(sys.executable, mu_args(gain, lfr), env={**os.environ, "QCAR_MU_ENGINE": engine})
+
+
+def mu_args(gain, lfr):
+    return ["-m", "qcar.cli", "mu", "--gain", f"{gain:g}", "--mass", "45:125"] + (["--lfr", "paper"] if lfr == "paper" else [])
+
+
+def timed(python, args, env=None, output=None):
+    """Wall time of one subprocess (its failure is an error); its stdout is appended to ``output``."""
     t = time.perf_counter()
-    subprocess.run(args, env=env, check=True, stdout=subprocess.DEVNULL)
-    return time.perf_counter() - t
+    r = subprocess.run([python, *args], check=True, capture_output=True, text=True, env=env)
+    dt = time.perf_counter() - t
+    if output is not None:
+        output.append(r.stdout)
+    return dt
+
+
+def printed_bounds(text):
+    """The (upper, lower) peaks `qcar mu` prints, as printed (4 decimals)."""
+    import re
+
+    m = re.search(r"mu upper peak ([0-9.]+), lower peak ([0-9.]+)", text)
+    return float(m.group(1)), float(m.group(2))
+
+
+def json_bounds(python, gain, lfr):
+    import json
+
+    out = subprocess.run([python, *mu_args(gain, lfr), "--json"], check=True, capture_output=True, text=True).stdout
+    o = json.loads(out)
+    return o["mu_upper_peak"], o["mu_lower_peak"]
+
+
+def against_baseline(base_py, gain, lfr, repeats):
+    """The whole command (and start-up) of this tree against the tree of ``base_py``, in
+    alternating runs; medians."""
+    new_py = sys.executable
+    tb, tn, ob, on = [], [], [], []
+    for _ in range(repeats):
+        tb.append(timed(base_py, mu_args(gain, lfr), output=ob))
+        tn.append(timed(new_py, mu_args(gain, lfr), output=on))
+    mb, mn = statistics.median(tb), statistics.median(tn)
+    pb, pn = {printed_bounds(o) for o in ob}, {printed_bounds(o) for o in on}
+    (ub, lb), (un, ln) = json_bounds(base_py, gain, lfr), json_bounds(new_py, gain, lfr)
+    print(f"qcar mu --gain {gain:g} --mass 45:125 ({lfr} LFR), whole command, median of {repeats} alternating runs")
+    for name, py, m, ts, pr, (u, lo) in (("baseline", base_py, mb, tb, pb, (ub, lb)),
+                                         ("this tree", new_py, mn, tn, pn, (un, ln))):
+        print(f"  {name} {py}: {m:6.2f} s  (runs {', '.join(f'{t:.2f}' for t in ts)})  printed (upper, lower) "
+              f"{sorted(pr)}; --json upper {u:.6f} lower {lo:.6f}")
+    print(f"  ratio {mb / mn:.2f}; --json upper differs by {un / ub - 1:+.3%}, lower by {ln / lb - 1:+.3%}")
+    rows = [("qcar --help", ["-m", "qcar.cli", "--help"]),
+            ("qcar simulate --duration 0.1", ["-m", "qcar.cli", "simulate", "--duration", "0.1"]),
+            ("interpreter start (python -c pass)", ["-c", "pass"]),
+            ("import control", ["-c", "import control"]),
+            ("imports of qcar mu (qcar.cli, mu_cli, uncertainty)",
+             ["-c", "import qcar.cli, qcar.mu_cli, qcar.uncertainty"])]
+    for label, args in rows:
+        b = statistics.median(timed(base_py, args) for _ in range(repeats))
+        n = statistics.median(timed(new_py, args) for _ in range(repeats))
+        print(f"  {label:<52} baseline {b:5.2f} s, this tree {n:5.2f} s")
 
 
 def one_matrix(Ms, blk, engine, **kw):
@@ -59,6 +118,8 @@ def one_matrix(Ms, blk, engine, **kw):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--baseline", metavar="PYTHON",
+                    help="only the whole command against the qcar of another tree, run by this interpreter")
     ap.add_argument("--gain", type=float, default=-7000.0)
     ap.add_argument("--lfr", choices=("reduced", "paper"), default="reduced")
     ap.add_argument("--repeats", type=int, default=1)
@@ -66,6 +127,8 @@ def main(argv=None):
     ap.add_argument("--no-cli", action="store_true", help="skip the whole-command runs")
     ap.add_argument("--wcgain", action="store_true", help="also time wcgain on a 4-state, 3-parameter system")
     a = ap.parse_args(argv)
+    if a.baseline:
+        return against_baseline(a.baseline, a.gain, a.lfr, a.repeats)
     p = qcar.Params.testrig()
     spec = U.UncertaintySpec(m_range=(45.0, 125.0), eta_c=0.0, eta_d=0.0, input_unc=0.05)
     plant = U.plant_lfr(p, spec, a.lfr)

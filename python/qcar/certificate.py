@@ -322,7 +322,7 @@ def analyse(p, controller, uncertainty: dict, Ts: float, freqs: int) -> tuple[di
     kind = controller_claims(ctrl)["kind"]
     spec, plant, loop = _model(p, ctrl, uncertainty, Ts)
     omega = np.geomspace(*OMEGA_RANGE, freqs) if kind == "velocity" else U.discrete_omega(Ts, freqs)
-    res = robstab(loop, omega)
+    res = robstab(loop, omega, dynamic_values=False)   # the claims need the parameters only
     a = U.mu_analysis(p, spec, plant, omega, res)
     fin = lambda v: float(v) if math.isfinite(v) else None   # noqa: E731
     result = {"mu_upper_peak": fin(a.mu_upper_peak), "mu_lower_peak": fin(a.mu_lower_peak),
