@@ -89,8 +89,9 @@ def stability_map(client, p, masses, mu_ranges, road, t_end: float, param_unc: f
 def plot_map(data: dict, path, title: str | None = None, option: str = "--out") -> None:
     """Nonlinear limit over m_C (band: last stable .. first unstable gain) beside the μ boundary
     (a step per sub-range), with the paper's two simulation statements; written atomically."""
-    from qcar.report import _save, plt
+    from qcar.report import _pyplot, _save
 
+    plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7.5, 4.5))
     nl = data["nonlinear"]
     m = [r["m_C"] for r in nl]

@@ -6,8 +6,9 @@ import numpy as np
 
 def plot_check(check, path, title: str = "", option: str = "--plot") -> None:
     """Upper and lower mu bounds (RS and RP) of a DiscreteMu over frequency [Hz], written atomically."""
-    from qcar.report import _save, plt
+    from qcar.report import _pyplot, _save
 
+    plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     for (w, up, lo), name, col in ((check.rs_curve, "RS", "C0"), (check.rp_curve, "RP", "C3")):
         f = np.asarray(w) / (2 * np.pi)
