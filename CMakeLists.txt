@@ -34,6 +34,7 @@ add_library(qcar_core STATIC
   cpp/src/simulation.cpp
   cpp/src/batch.cpp
   cpp/src/mu_upper.cpp
+  cpp/src/mu_lmi.cpp
 )
 target_include_directories(qcar_core PUBLIC cpp/include)
 target_link_libraries(qcar_core PUBLIC Eigen3::Eigen SUNDIALS::cvode_shared SUNDIALS::nvecserial_shared

@@ -6,6 +6,7 @@
 
 #include <tuple>
 
+#include "qcar/mu_lmi.hpp"
 #include "qcar/mu_upper.hpp"
 
 namespace py = pybind11;
@@ -43,6 +44,30 @@ void register_mu(py::module_& m) {
       py::arg("M"), py::arg("blocks"), py::arg("x0"), py::arg("maxiter") = 300,
       py::arg("taus") = std::vector<double>{1e-2, 1e-3, 1e-4}, py::arg("stop_below") = 0.0, py::arg("dense_max") = 200,
       "Minimise lambda_max of the D-G scaled matrix from x0: (lambda_max, x, evaluations, stopped at stop_below).");
+  m.def(
+      "mu_upper_lmi",
+      [](const CMat& M, const std::vector<std::tuple<int, int, int>>& blocks, const Vec& x0, int max_newton,
+         double rtol, double stop_below, double weight, double theta, double centring, double g_radius) {
+        LmiOptions o;
+        o.weight = weight;
+        o.theta = theta;
+        o.centring = centring;
+        o.g_radius = g_radius;
+        o.max_newton = max_newton;
+        o.rtol = rtol;
+        o.stop_below = stop_below;
+        const auto b = to_blocks(blocks);
+        LmiResult r;
+        {
+          py::gil_scoped_release release;
+          r = minimise_upper_lmi(M, b, x0, o);
+        }
+        return py::make_tuple(r.value, r.x, r.newton, r.converged, r.stopped);
+      },
+      py::arg("M"), py::arg("blocks"), py::arg("x0"), py::arg("max_newton") = 600, py::arg("rtol") = 1e-4,
+      py::arg("stop_below") = 0.0, py::arg("weight") = LmiOptions{}.weight, py::arg("theta") = LmiOptions{}.theta,
+      py::arg("centring") = LmiOptions{}.centring, py::arg("g_radius") = LmiOptions{}.g_radius,
+      "The D-G LMI by the method of centres: (lambda_max, x, Newton steps, converged, stopped at stop_below).");
   m.def(
       "mu_upper_value",
       [](const CMat& M, const std::vector<std::tuple<int, int, int>>& blocks, const Vec& x) {

@@ -110,6 +110,13 @@ double DGObjective::value(const Vec& x) {
   return eig_.eigenvalues()[S_ - 1];
 }
 
+bool DGObjective::scalings(const Vec& x, CMat& D, CMat& G) {
+  if (!build(x)) return false;
+  D.noalias() = T_.adjoint() * T_;
+  G.noalias() = T_.adjoint() * G_ * T_;
+  return D.allFinite() && G.allFinite();
+}
+
 double DGObjective::soft(const Vec& x, double tau, Vec& g, double& lmax) {
   const double inf = std::numeric_limits<double>::infinity();
   g.setZero(n_);

@@ -7,18 +7,13 @@
 #include <random>
 
 #include "check.hpp"
+#include "mu_cases.hpp"
 #include "qcar/mu_upper.hpp"
 
 using namespace qcar::mu;
 
 namespace {
-CMat random_matrix(int n, std::mt19937& rng) {
-  std::normal_distribution<double> N(0.0, 1.0);
-  CMat M(n, n);
-  for (int i = 0; i < n; ++i)
-    for (int j = 0; j < n; ++j) M(i, j) = cd(N(rng), N(rng));
-  return M;
-}
+using qcar_test::random_matrix;
 
 double mu_bound(const CMat& M, const std::vector<Block>& b, UpperOptions o = {}) {
   const Vec x0 = Vec::Zero(parameter_count(b));
@@ -41,15 +36,8 @@ int main() {
     CHECK(mu >= rho * (1 - 1e-9) && mu <= rho * (1 + 2e-3), "repeated scalar: %.10g vs rho %.10g", mu, rho);
   }
   {  // rank one, four complex scalars: mu = sum |u_i| |v_i| and the D bound attains it
-    Eigen::VectorXcd u = random_matrix(4, rng).col(0), v = random_matrix(4, rng).col(1);
-    const CMat M = u * v.adjoint();
-    double exact = 0;
-    std::vector<Block> b;
-    for (int i = 0; i < 4; ++i) {
-      exact += std::abs(u[i]) * std::abs(v[i]);
-      b.push_back({BlockKind::Complex, i, 1});
-    }
-    const double mu = mu_bound(M, b);
+    const qcar_test::RankOne c = qcar_test::rank_one(rng);
+    const double mu = mu_bound(c.M, c.blocks), exact = c.mu;
     CHECK(mu >= exact * (1 - 1e-9) && mu <= exact * (1 + 2e-3), "rank one: %.10g vs %.10g", mu, exact);
   }
   {  // real scalars: a real 1x1 m has mu = |m|; a non-real one has mu = 0 (G drives the bound below 0)

@@ -38,6 +38,8 @@ class DGObjective {
   int n() const { return n_; }
   // lambda_max of the scaled Hermitian matrix (+inf where it is not finite).
   double value(const Vec& x);
+  // The scalings at x: D = T^H T and G = T^H Ghat T (false if not finite).
+  bool scalings(const Vec& x, CMat& D, CMat& G);
   // Soft-max tau log sum exp(lambda_i / tau) >= lambda_max and its gradient; lmax gets lambda_max.
   double soft(const Vec& x, double tau, Vec& grad, double& lmax);
   long evaluations() const { return evals_; }

@@ -378,10 +378,14 @@ def _upper_one(Mp, st, x0, maxiter, taus=None, target=None, engine="python"):
 
 
 def _upper_one_cpp(prob, x0, maxiter, taus):
-    """_upper_one's optimisation in C++ (the same objective, parameters, stages and stops).
+    """_upper_one's optimisation in C++: on small structures the D-G LMI itself (_upper_lmi),
+    else, or where that does not converge, the same BFGS stages and stops as _upper_one.
     lambda_max is evaluated again here at the returned parameters (and at the start): the
     bound rests on numpy's eigenvalues of the scaled matrix, never on the compiled code's
     arithmetic, so an error there can only make the bound looser, not wrong."""
+    lmi = _upper_lmi(prob, maxiter)
+    if lmi is not None and lmi[2]:
+        return float(np.sqrt(max(lmi[0], 0.0))), lmi[1], prob
     _, x, _, _ = _core().mu_upper_minimise(prob.M, prob.blocks, np.asarray(x0, float), maxiter,
                                            list(taus or _TAUS), prob.stop_below, _DENSE_BFGS_MAX)
     v = prob.value(x)
@@ -389,7 +393,36 @@ def _upper_one_cpp(prob, x0, maxiter, taus):
     # when v exceeds 1, the value at zero parameters of the normalised matrices it is given)
     if not v <= 1.0 and not v <= prob.value(x0):
         x, v = np.asarray(x0, float), prob.value(x0)
+    if lmi is not None and lmi[0] < v:  # (an unconverged LMI run can still be the better one)
+        v, x = lmi[0], lmi[1]
     return float(np.sqrt(max(v, 0.0))), x, prob
+
+
+_LMI_MAX = 64  # parameters up to which the C++ engine solves the D-G LMI (Newton on 64 unknowns)
+_LMI_MIN_MAXITER = 100  # below, a screening value: the BFGS stages' few iterations are cheaper
+_LMI_WARM = 40  # BFGS iterations per stage before the LMI: a start that saves 2/3 of its Newton steps
+_LMI_RTOL = 1e-4  # relative accuracy of the LMI's lambda (the bound's square)
+
+
+def _upper_lmi(prob, maxiter):
+    """(lambda, x, done) from the C++ method of centres on the D-G LMI (qcar/mu_lmi.hpp), started
+    from a short BFGS run, with at most maxiter Newton steps, or None where it does not apply.
+    lambda is numpy's at x; done: converged (the optimal D-G bound to _LMI_RTOL) or below the
+    stop level.  None for large structures (the Newton system grows as n^2: BFGS there) and
+    screening runs."""
+    core = _core()
+    if prob.n > _LMI_MAX or maxiter < _LMI_MIN_MAXITER or not hasattr(core, "mu_upper_lmi"):
+        return None
+    _, x, _, stopped = core.mu_upper_minimise(prob.M, prob.blocks, np.zeros(prob.n), _LMI_WARM, list(_TAUS),
+                                              prob.stop_below, _DENSE_BFGS_MAX)
+    if not stopped:
+        _, x, _, converged, stopped = core.mu_upper_lmi(prob.M, prob.blocks, np.asarray(x, float), maxiter,
+                                                        _LMI_RTOL, prob.stop_below)
+    x = np.asarray(x, float)
+    v = prob.value(x)
+    if not v <= 1.0:  # (never for a correct solver: the start, D = I, is worth 1)
+        return None
+    return v, x, bool((not stopped and converged) or v < prob.stop_below)
 
 
 def _scalings_from(prob, x, st, T0):
@@ -498,11 +531,18 @@ def _upper_in_frame(M, Mp, st, logd, x_prev, maxiter, target, full=True, engine=
     upper = _rounding_safe(prob, x, beta, err / s) * s
     if err > 0:
         ok = _certified(M, st, upper * (1 + 1e-6), Dl, Dr, G)
-        if not ok or upper > beta * s * (1 + 1e-6):
+        if not ok or upper > beta * s * (1 + _RERUN_RTOL[engine]):
             osb = _upper_in_frame(M, Mp, st, logd, x_prev, maxiter, target, full=False, engine=engine)
             if not ok or osb[0] < upper:
                 return osb
     return upper, beta, s, x, prob, T0i, (Dl, Dr, G)
+
+
+# rounding margin of a rotated frame above which the bound is recomputed in Osborne's frame (and
+# the better one kept).  The C++ engine's LMI optimum has a more ill-conditioned D than BFGS
+# reaches (cond(T) ~ 1e3 on the rig), so its margin is typically 1e-5..1e-4 of a bound that is
+# already ~0.4 % tighter: re-running the whole optimisation for it doubled the cost per matrix.
+_RERUN_RTOL = {"python": 1e-6, "cpp": 1e-4}
 
 
 def _rounding_safe(prob, x, beta, e):
