@@ -6,16 +6,19 @@ reference (today's implementation, kept callable as ``use_engine("python")``), i
   2. the same as the whole command (a subprocess each, QCAR_MU_ENGINE=python for the baseline:
      includes the ~2 s of imports and model building that no engine changes);
   3. one 5x5 mixed upper bound (the rig's structure, delta_TP x4 repeated real + 1x1 full) at
-     15 frequencies: median per call, both engines, and the bound's difference;
+     15 frequencies: median per call, both engines and the C++ engine without its LMI solver
+     (the fifth session's BFGS stages only, "cpp-bfgs"), and the bounds' differences;
   4. (--lmi) the cvxpy LMI upper bound at the same matrices (on the balanced frame);
   5. (--wcgain) wcgain on a 4-state, 3-parameter system (two lightly damped second-order
      sections in series, uncertain damping and stiffness), both engines.
 
     .venv/bin/python bench/bench_mu_speed.py [--repeats 1] [--lfr reduced|paper] [--lmi] [--no-cli] [--wcgain]
+        [--bfgs-arm]   (also the analysis with "cpp-bfgs")
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import statistics
 import subprocess
@@ -28,11 +31,29 @@ import qcar
 from qcar import uncertainty as U
 from qcar.robust import mussv
 from qcar.robust.analysis import _freq_resp, _lft_matrices
+from qcar.robust.mu import upper as upper_mod
 from qcar.robust.mu import use_engine
 
 
+@contextlib.contextmanager
+def engine_arm(engine):
+    """use_engine, plus "cpp-bfgs": the C++ engine as the fifth session left it (BFGS stages
+    only, the rotated frame re-run above a 1e-6 rounding margin)."""
+    if engine != "cpp-bfgs":
+        with use_engine(engine):
+            yield
+        return
+    saved = upper_mod._LMI_MAX, upper_mod._RERUN_RTOL["cpp"]
+    upper_mod._LMI_MAX, upper_mod._RERUN_RTOL["cpp"] = 0, upper_mod._RERUN_RTOL["python"]
+    try:
+        with use_engine("cpp"):
+            yield
+    finally:
+        upper_mod._LMI_MAX, upper_mod._RERUN_RTOL["cpp"] = saved
+
+
 def analysis(p, spec, plant, R, omega, engine, **kw):
-    with use_engine(engine):
+    with engine_arm(engine):
         t = time.perf_counter()
         a = U.analyse(p, spec, R, plant=plant, omega=omega, **kw)
         return a, time.perf_counter() - t
@@ -50,10 +71,11 @@ def command(gain, lfr, engine):
 
 def one_matrix(Ms, blk, engine, **kw):
     ts, us = [], []
-    for M in Ms:
-        t = time.perf_counter()
-        us.append(mussv(M, blk, lower=False, engine=engine, **kw).upper)
-        ts.append(time.perf_counter() - t)
+    with engine_arm(engine):
+        for M in Ms:
+            t = time.perf_counter()
+            us.append(mussv(M, blk, lower=False, **kw).upper)
+            ts.append(time.perf_counter() - t)
     return statistics.median(ts), np.array(us)
 
 
@@ -65,17 +87,21 @@ def main(argv=None):
     ap.add_argument("--lmi", action="store_true", help="also time the cvxpy LMI bound at the 15 matrices")
     ap.add_argument("--no-cli", action="store_true", help="skip the whole-command runs")
     ap.add_argument("--wcgain", action="store_true", help="also time wcgain on a 4-state, 3-parameter system")
+    ap.add_argument("--bfgs-arm", action="store_true", help="also the analysis with the C++ engine's BFGS only")
     a = ap.parse_args(argv)
     p = qcar.Params.testrig()
     spec = U.UncertaintySpec(m_range=(45.0, 125.0), eta_c=0.0, eta_d=0.0, input_unc=0.05)
     plant = U.plant_lfr(p, spec, a.lfr)
     omega = U.DEFAULT_OMEGA
-    tb, tn, cb, cn = [], [], [], []
+    tb, tn, cb, cn, tq = [], [], [], [], []
     for _ in range(a.repeats):
         base, t = analysis(p, spec, plant, a.gain, omega, "python")
         tb.append(t)
         new, t = analysis(p, spec, plant, a.gain, omega, "cpp")
         tn.append(t)
+        if a.bfgs_arm:
+            old, t = analysis(p, spec, plant, a.gain, omega, "cpp-bfgs")
+            tq.append(t)
         if not a.no_cli:
             cb.append(command(a.gain, a.lfr, "python"))
             cn.append(command(a.gain, a.lfr, "cpp"))
@@ -87,6 +113,10 @@ def main(argv=None):
           f"   [{new.result.guarantee}]")
     print(f"  ratio python/cpp {mb / mn:.2f}; upper differs by {new.mu_upper_peak / base.mu_upper_peak - 1:+.3%}, "
           f"lower by {new.mu_lower_peak / base.mu_lower_peak - 1:+.3%}")
+    if tq:
+        mq = statistics.median(tq)
+        print(f"  analysis, cpp-bfgs:      {mq:7.2f} s   mu upper {old.mu_upper_peak:.5f} lower {old.mu_lower_peak:.5f}"
+              f"   ratio cpp-bfgs/cpp {mq / mn:.2f}; upper cpp vs cpp-bfgs {new.mu_upper_peak / old.mu_upper_peak - 1:+.3%}")
     if cb:
         b, n = statistics.median(cb), statistics.median(cn)
         print(f"  whole command: python {b:.2f} s, cpp {n:.2f} s, ratio {b / n:.2f}")
@@ -94,11 +124,14 @@ def main(argv=None):
     A, B, C, D, blk, names, nw, nz, dt, atoms = _lft_matrices(cl)
     Ms = _freq_resp(A, B[:, :nw], C[:nz], D[:nz, :nw], np.geomspace(1.0, 3000.0, 15), 0)
     tp, up = one_matrix(Ms, blk, "python")
+    tq, uq = one_matrix(Ms, blk, "cpp-bfgs")
     tc, uc = one_matrix(Ms, blk, "cpp")
-    rel = uc / up - 1
+    rel, relq = uc / up - 1, uc / uq - 1
     print(f"  one {Ms.shape[1]}x{Ms.shape[2]} mixed upper bound (full iterations), median over {len(Ms)} frequencies: "
-          f"python {1e3 * tp:.2f} ms, cpp {1e3 * tc:.2f} ms, ratio {tp / tc:.1f}; cpp bound vs python: "
-          f"median {np.median(rel):+.2%}, worst {rel.max():+.2%}, best {rel.min():+.2%}")
+          f"python {1e3 * tp:.2f} ms, cpp-bfgs {1e3 * tq:.2f} ms, cpp {1e3 * tc:.2f} ms, ratios python/cpp "
+          f"{tp / tc:.1f}, cpp-bfgs/cpp {tq / tc:.2f}; cpp bound vs python: median {np.median(rel):+.2%}, worst "
+          f"{rel.max():+.2%}, best {rel.min():+.2%}; vs cpp-bfgs: median {np.median(relq):+.2%}, worst "
+          f"{relq.max():+.2%}, best {relq.min():+.2%}")
     if a.lmi:
         from qcar.robust import lmi_upper_bound
         from qcar.robust.mu.structure import BlockStructure

@@ -1,0 +1,111 @@
+"""The C++ engine's D-G LMI solver (method of centres, cpp/src/mu_lmi.cpp; issue 11, the
+per-evaluation target) on the rig's 5x5 mixed problem: never looser than the BFGS optimiser it
+replaces (beyond 0.1 %), as tight as cvxpy's LMI, always certified, and sound whatever it returns."""
+import numpy as np
+import pytest
+
+import qcar
+from qcar import _core
+from qcar import uncertainty as U
+from qcar.robust import mussv
+from qcar.robust.analysis import _freq_resp, _lft_matrices
+from qcar.robust.mu import check_upper_bound
+from qcar.robust.mu import upper as upper_mod
+from qcar.robust.mu.structure import BlockStructure
+
+
+@pytest.fixture(scope="module")
+def rig():
+    """The closed loop of `qcar mu --gain -7000 --mass 45:125` at 8 frequencies over 1..3000 rad/s."""
+    p = qcar.Params.testrig()
+    spec = U.UncertaintySpec(m_range=(45.0, 125.0), eta_c=0.0, eta_d=0.0, input_unc=0.05)
+    cl = U.rs_setup(p, U.plant_lfr(p, spec, "reduced"), spec, -7000.0)
+    A, B, C, D, blk, names, nw, nz, dt, atoms = _lft_matrices(cl)
+    return _freq_resp(A, B[:, :nw], C[:nz], D[:nz, :nw], np.geomspace(1.0, 3000.0, 8), 0), blk
+
+
+def bfgs_only(monkeypatch):
+    """The C++ engine as it was before the LMI solver: BFGS stages only."""
+    monkeypatch.setattr(upper_mod, "_LMI_MAX", 0)
+    monkeypatch.setitem(upper_mod._RERUN_RTOL, "cpp", upper_mod._RERUN_RTOL["python"])
+
+
+def certified(M, blk, res):
+    return check_upper_bound(M, blk, res.upper * (1 + 1e-9) + 1e-14, res.scalings)[0]
+
+
+def test_the_lmi_bound_is_never_looser_than_bfgs_and_certified(rig, monkeypatch):
+    Ms, blk = rig
+    new = [mussv(M, blk, lower=False, engine="cpp") for M in Ms]
+    ref = [mussv(M, blk, lower=False, engine="python").upper for M in Ms]
+    with monkeypatch.context() as m:
+        bfgs_only(m)
+        old = [mussv(M, blk, lower=False, engine="cpp").upper for M in Ms]
+    for M, r in zip(Ms, new):
+        assert certified(M, blk, r)
+    up = np.array([r.upper for r in new])
+    assert np.all(up <= np.array(old) * (1 + 1e-3))  # the issue's 0.1 %, at every frequency
+    assert np.all(up <= np.array(ref) * (1 + 1e-3))  # and against the pure-Python reference
+    assert np.median(up / np.array(old)) < 1 - 1e-3  # tighter, typically (the optimal D-G bound)
+
+
+def test_the_lmi_bound_is_cvxpys_optimum(rig):
+    """cvxpy's bisection (rtol 1e-3) on the same D-G LMI, solved on the balanced frame (cvxpy fails
+    on the unbalanced matrices): up to 300 rad/s the two optima agree within cvxpy's tolerance.
+    At 956 rad/s (a bound 1/400 of the peak's) the solver does not converge in its Newton budget
+    and BFGS gives the bound: 3.6 % above the optimum there (the pure-Python engine's: 19 %)."""
+    pytest.importorskip("cvxpy")
+    from qcar.robust import lmi_upper_bound
+
+    Ms, blk = rig
+    st = BlockStructure(blk)
+    Mp = st.pad(Ms[:7:2])
+    logd = upper_mod.osborne(Mp, st)
+    for k, (M, Mfull, x) in enumerate(zip(Mp, Ms[:7:2], logd)):
+        Mb = upper_mod.block_frame(M, st, x)[2]
+        lmi = lmi_upper_bound(Mb, blk, rtol=1e-3)[0]
+        ours = mussv(Mfull, blk, lower=False, engine="cpp").upper
+        assert ours >= lmi * (1 - 2e-3)  # nothing is below the optimum (beyond cvxpy's tolerance)
+        if k < 3:
+            assert ours <= lmi * (1 + 1e-3)
+        else:
+            assert ours <= mussv(Mfull, blk, lower=False, engine="python").upper * (1 + 1e-3)
+
+
+def test_a_wrong_lmi_result_cannot_make_the_bound_unsound(rig, monkeypatch):
+    """The bound is numpy's lambda_max at whatever the LMI solver returns, even when it claims
+    convergence: garbage parameters give a looser bound, still certified."""
+    Ms, blk = rig
+    truth = [mussv(M, blk, engine="python") for M in Ms[::3]]
+    rng = np.random.default_rng(1)
+
+    class Broken:
+        def __getattr__(self, name):
+            return getattr(_core, name)
+
+        @staticmethod
+        def mu_upper_lmi(Mn, blocks, x0, *args):
+            return -1.0, x0 + 0.05 * rng.standard_normal(len(x0)), 1, True, False  # "converged", at 0
+
+    monkeypatch.setattr(upper_mod, "_core", lambda: Broken())
+    looser = 0
+    for M, t in zip(Ms[::3], truth):
+        res = mussv(M, blk, engine="cpp")
+        assert certified(M, blk, res)
+        assert res.upper >= t.lower * (1 - 1e-9)
+        looser += res.upper > t.upper * (1 + 1e-3)
+    assert looser > 0  # (the garbage was used, not silently replaced)
+
+
+def test_where_the_lmi_does_not_converge_bfgs_decides():
+    """A nearly real scalar (mu = 0: the optimal G ~ 1e9 lies beyond the solver's G barrier): the
+    LMI stops unconverged and the BFGS stages give the bound, as before."""
+    M = np.array([[1.0 + 1e-6j]])
+    st = BlockStructure([[-1, 0]])
+    prob = upper_mod._Upper(st.pad(M[None])[0], st)
+    _, _, _, converged, _ = _core.mu_upper_lmi(prob.M, prob.blocks, np.zeros(prob.n), 300)
+    assert not converged
+    res = mussv(M, [[-1, 0]], lower=False, engine="cpp")
+    ref = mussv(M, [[-1, 0]], lower=False, engine="python")
+    assert res.upper <= ref.upper * (1 + 1e-3) + 1e-12
+    assert certified(M, [[-1, 0]], res)
