@@ -400,7 +400,9 @@ def _upper_one_cpp(prob, x0, maxiter, taus):
 
 _LMI_MAX = 64  # parameters up to which the C++ engine solves the D-G LMI (Newton on 64 unknowns)
 _LMI_MIN_MAXITER = 100  # below, a screening value: the BFGS stages' few iterations are cheaper
-_LMI_WARM = 40  # BFGS iterations per stage before the LMI: a start that saves 2/3 of its Newton steps
+# the LMI's start: 80 BFGS iterations on the widest soft-max stage only (on the rig's 5x5 this
+# saves 2/3 of the Newton steps from D = I; 40 iterations x 3 stages or 20 x 2 cost more in all)
+_LMI_WARM, _LMI_WARM_TAUS = 80, _TAUS[:1]
 _LMI_RTOL = 1e-4  # relative accuracy of the LMI's lambda (the bound's square)
 
 
@@ -413,7 +415,7 @@ def _upper_lmi(prob, maxiter):
     core = _core()
     if prob.n > _LMI_MAX or maxiter < _LMI_MIN_MAXITER or not hasattr(core, "mu_upper_lmi"):
         return None
-    _, x, _, stopped = core.mu_upper_minimise(prob.M, prob.blocks, np.zeros(prob.n), _LMI_WARM, list(_TAUS),
+    _, x, _, stopped = core.mu_upper_minimise(prob.M, prob.blocks, np.zeros(prob.n), _LMI_WARM, list(_LMI_WARM_TAUS),
                                               prob.stop_below, _DENSE_BFGS_MAX)
     if not stopped:
         _, x, _, converged, stopped = core.mu_upper_lmi(prob.M, prob.blocks, np.asarray(x, float), maxiter,
