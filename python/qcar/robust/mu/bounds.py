@@ -218,7 +218,7 @@ def _lower_in_frame(M, Mp, st, prob, x, T0i, beta, s, restarts, rng, rng_power, 
     T) made the searches lose the singular point (1.18 -> 0); the frame undoes such a T, so the
     bound no longer depends on it.  The Delta is verified again on M itself; if that fails
     (rounding of an ill-conditioned frame), the search is repeated in M's coordinates."""
-    worst = prob.unpack(x)[1] @ np.linalg.eigh(prob.hermitian(x)[0])[1][:, -1]  # (in the frame)
+    worst = prob.unpack_cached(x)[1] @ np.linalg.eigh(prob.hermitian(x, cached=True)[0])[1][:, -1]  # (in the frame)
     V = _canonical_rotation(prob.M, st)
     lb, D = _lower_bound(V.conj().T @ prob.M @ V, st, V.conj().T @ worst, beta, restarts, rng, rng_power,
                          gain=gain, budget=budget)

@@ -251,8 +251,17 @@ class _Upper:
         C[iu] = x[i0 + k : i0 + k + m] + 1j * x[i0 + k + m : i0 + k + 2 * m]
         return e, C
 
-    def hermitian(self, x):
-        T, Ti, G = self.unpack(x)
+    def unpack_cached(self, x):
+        """unpack(x), computed once for the x that value, the scalings, the rounding margin and
+        the lower bound's start all read after the optimisation (~0.2 ms each on the rig's 5x5)."""
+        key = np.asarray(x, float).tobytes()
+        memo = getattr(self, "_memo", None)
+        if memo is None or memo[0] != key:
+            memo = self._memo = (key, self.unpack(x))
+        return memo[1]
+
+    def hermitian(self, x, cached=False):
+        T, Ti, G = self.unpack_cached(x) if cached else self.unpack(x)
         Mh = T @ self.M @ Ti
         MhH = Mh.conj().T
         GM = G @ Mh
@@ -260,7 +269,7 @@ class _Upper:
         return 0.5 * (H + H.conj().T), T, Ti, G, Mh
 
     def value(self, x):
-        H = self.hermitian(x)[0]
+        H = self.hermitian(x, cached=True)[0]
         if not np.all(np.isfinite(H)):
             return np.inf
         return np.linalg.eigvalsh(H)[-1]
@@ -430,7 +439,7 @@ def _upper_lmi(prob, maxiter):
 def _scalings_from(prob, x, st, T0):
     """Padded-coordinate D = T^H T and G = T^H Ghat T with T = T_opt T0 (the optimiser's
     scaling of the frame T0 M T0^-1), returned on M's rows/columns."""
-    T, _, Gh = prob.unpack(x)
+    T, _, Gh = prob.unpack_cached(x)
     T = T @ T0
     D = T.conj().T @ T
     G = T.conj().T @ Gh @ T
@@ -553,7 +562,7 @@ def _rounding_safe(prob, x, beta, e):
     lambda_max(Mh^H Mh + j(Ghat Mh - Mh^H Ghat)) by at most (2 ||Mh|| + 2 ||Ghat|| + d) d."""
     if e == 0:
         return beta
-    T, Ti, Gh = prob.unpack(x)
+    T, Ti, Gh = prob.unpack_cached(x)
     d = _norm2(T) * _norm2(Ti) * e
     Mh = T @ prob.M @ Ti
     return float(np.sqrt(beta**2 + (2 * _norm2(Mh) + 2 * _norm2(Gh) + d) * d))
