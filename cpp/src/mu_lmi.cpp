@@ -87,7 +87,8 @@ class Centres {
     A_ += kJ * (GM_ - GM_.adjoint());
   }
 
-  // The barrier -w log det(tD - A) - log det D - log det(I - D) at y (+inf outside the domain).
+  // The barrier -w log det(tD - A) - log det D - log det(I - D) - log(r^2 - ||G||^2) at y (+inf outside
+  // the domain).
   double barrier(const Vec& y, double t) {
     build(y);
     double v = 0.0;
