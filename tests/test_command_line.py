@@ -97,3 +97,14 @@ def test_demo_runs_the_whole_flow(capsys, tmp_path):
     summary = json.loads((out / "hil" / "summary.json").read_text())
     assert summary["ended"] == "completed" and summary["gate"]["checked"]
     assert (out / "hil" / "bus.log").stat().st_size > 10_000
+
+
+def test_hil_without_its_runtime_says_why(monkeypatch, capsys):
+    """Without python-can/cantools the hil verb still parses and says what is missing (exit 1)."""
+    import sys
+
+    monkeypatch.setitem(sys.modules, "qcar.hil", None)     # makes `from qcar.hil import cli` fail
+    monkeypatch.delitem(sys.modules, "qcar.hil.cli", raising=False)
+    assert main(["hil", "--controller", "passive", "--mass", "60"]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("qcar hil: unavailable (") and "qcar.hil" in err

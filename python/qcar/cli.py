@@ -377,7 +377,8 @@ def _add_hil_arguments(h) -> None:
     try:
         from qcar.hil import cli as hil_cli
     except ImportError as e:  # the HIL runtime needs python-can and cantools
-        h.set_defaults(func=lambda a: _missing("hil", str(e)))
+        why = str(e)          # (e itself is unbound once the except block ends)
+        h.set_defaults(func=lambda a: _missing("hil", why), unavailable=True)  # main: say why, not "unrecognized"
         return
     hil_cli.add_arguments(h)
     h.set_defaults(func=lambda a: hil_cli.run(a))
@@ -450,7 +451,10 @@ def _missing(what, why) -> int:
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    args = build_parser(argv).parse_args(argv)
+    parser = build_parser(argv)
+    args, extra = parser.parse_known_args(argv)
+    if extra and not getattr(args, "unavailable", False):
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")   # what parse_args would say
     try:
         return int(args.func(args) or 0)
     except ValueError as e:  # CliError, ParamsError, RoadError, ControllerError, MuCliError: all ValueErrors
