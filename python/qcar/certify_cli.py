@@ -132,7 +132,9 @@ def cmd_certify(args) -> int:
     verdict = "robustly stable: the gate will let it on the loop" if res["robustly_stable"] else \
         "NOT robustly stable: the gate will refuse it"
     lo, hi = uncertainty["mass_range"]
+    proof = cert["claims"]["proof"]
+    proved = "" if proof is None else f" (proof: {proof['n_intervals']} frequency intervals covering the whole axis)"
     print(f"qcar certify: {ctrl.spec} on m_C in [{lo:g}, {hi:g}] kg at Ts {args.Ts:g} s: mu upper "
-          f"peak {'inf' if mu is None else f'{mu:.4f}'} -> {verdict}; signed by key "
+          f"peak {'inf' if mu is None else f'{mu:.4f}'}{proved} -> {verdict}; signed by key "
           f"{cert['signature']['key_id']}; wrote {out_path}")
     return 0
