@@ -43,6 +43,8 @@ from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 
+from qcar.uncertainty import OMEGA_RANGE  # [rad/s] the grid of qcar mu / certify (velocity feedback)
+
 __all__ = ["CertificateError", "FORMAT", "Policy", "RunConditions", "rig_digest", "claims_digest",
            "analyse", "certify", "sign", "save", "load", "check", "verify_proof", "keygen",
            "load_public_key", "load_private_key", "key_id", "LOOP_DELAY", "SAMPLED_DATA_LOOP",
@@ -62,7 +64,6 @@ SAMPLED_DATA_LOOP = {"model": "qcar.uncertainty.discrete_closed_loop", "hold": "
                      "compute_delay_samples": 1, "pade_loop_delay": False,
                      "physical_delay_pade_order": 1}
 LOOP_MODELS = {"velocity": LOOP_DELAY, "statespace": SAMPLED_DATA_LOOP}
-OMEGA_RANGE = (1.0, 3000.0)         # [rad/s] the grid of qcar mu / certify (velocity feedback)
 MAX_FREQS = 2000
 
 
@@ -313,15 +314,13 @@ def analyse(p, controller, uncertainty: dict, Ts: float, freqs: int) -> tuple[di
     ``Ts``: (claims.result, claims.proof). The proof is robstab's cover of the whole frequency
     axis (unit circle) by intervals with their D-G scalings; None when μ is not below 1.
     CertificateError when μ < 1 only at the grid points (the cover did not close)."""
-    import numpy as np
-
     from qcar import uncertainty as U
     from qcar.robust import robstab
 
     ctrl = _as_controller(controller)
     kind = controller_claims(ctrl)["kind"]
     spec, plant, loop = _model(p, ctrl, uncertainty, Ts)
-    omega = np.geomspace(*OMEGA_RANGE, freqs) if kind == "velocity" else U.discrete_omega(Ts, freqs)
+    omega = U.continuous_omega(freqs) if kind == "velocity" else U.discrete_omega(Ts, freqs)
     res = robstab(loop, omega, dynamic_values=False)   # the claims need the parameters only
     a = U.mu_analysis(p, spec, plant, omega, res)
     fin = lambda v: float(v) if math.isfinite(v) else None   # noqa: E731
@@ -644,6 +643,8 @@ def proof_claims(coverage) -> dict:
 
 
 def _check_proof_schema(proof, robustly_stable: bool) -> None:
+    import numpy as np
+
     if proof is None:
         if robustly_stable:
             raise CertificateError("claims.proof: missing; a robustly stable claim must carry the "
@@ -659,8 +660,6 @@ def _check_proof_schema(proof, robustly_stable: bool) -> None:
     n = _integer(proof["n_intervals"], "claims.proof.n_intervals", 1, MAX_INTERVALS)
     rows = _integer(proof["rows"], "claims.proof.rows", 1, MAX_CHANNELS)
     cols = _integer(proof["cols"], "claims.proof.cols", 1, MAX_CHANNELS)
-    import numpy as np
-
     for name, (dtype, shape) in _proof_shapes(n, rows, cols).items():
         nbytes = int(np.prod(shape)) * np.dtype(dtype).itemsize
         v = proof[name]

@@ -100,13 +100,11 @@ def analyse_gain(args, p, R: float, quiet: bool = False, plant=None, **sweep_kw)
     """The robust-stability analysis of F_act = R z_C_dot for the options in ``args`` (qcar mu and
     qcar certify share it); ``plant``: the plant LFR of those options, if already built (it does
     not depend on R). Returns (summary dict, analysis)."""
-    import numpy as np
-
     from qcar import uncertainty as U
 
     spec = _spec(args, p)
     plant = U.plant_lfr(p, spec, args.lfr, order=args.order) if plant is None else plant
-    omega = np.geomspace(1.0, 3000.0, args.freqs)
+    omega = U.continuous_omega(args.freqs)
     a = _with_bar(f"mu, R = {R:g}, {args.lfr} LFR", quiet,
                   lambda bar: U.analyse(p, spec, R, plant=plant, omega=omega, progress=bar, **sweep_kw))
     return _summary(a, R, spec, args.lfr, plant), a

@@ -707,7 +707,15 @@ def rp_setup(p, plant, spec, R, w_perf=None, **kw):
 # ------------------------------------------------------------------------------------------
 # analysis over a mass range
 # ------------------------------------------------------------------------------------------
-DEFAULT_OMEGA = np.geomspace(1.0, 3000.0, 220)  # rad/s
+OMEGA_RANGE = (1.0, 3000.0)  # [rad/s] the grid of qcar mu, certify and the campaigns (continuous loop)
+
+
+def continuous_omega(n: int = 220) -> np.ndarray:
+    """n log-spaced frequencies [rad/s] over OMEGA_RANGE (the continuous loop's grid)."""
+    return np.geomspace(*OMEGA_RANGE, n)
+
+
+DEFAULT_OMEGA = continuous_omega()
 
 
 @dataclass

@@ -46,14 +46,11 @@ def nonlinear_limit(p, m_C: float, road, t_end: float, R_far: float = -20000.0, 
 def mu_limit(p, m_range, param_unc: float, input_unc: float, R_far: float = -20000.0, tol: float = 500.0,
              freqs: int = 60, lfr: str = "reduced") -> dict:
     """The largest robustly stable |R| over the sub-range ``m_range`` (bisection on μ < 1)."""
-    import numpy as np
-
     from qcar import uncertainty as U
-    from qcar.certificate import OMEGA_RANGE
 
     spec = U.UncertaintySpec(m_range=tuple(m_range), eta_c=param_unc, eta_d=param_unc, input_unc=input_unc)
     plant = U.plant_lfr(p, spec, lfr)
-    omega = np.geomspace(*OMEGA_RANGE, freqs)        # the grid qcar mu and qcar certify use
+    omega = U.continuous_omega(freqs)        # the grid qcar mu and qcar certify use
     peaks = {}
 
     def stable(R):
