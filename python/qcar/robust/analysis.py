@@ -253,7 +253,7 @@ def robstab(sys, omega=None, *, fixed=(), tol=1e-6, progress=None, guarantee=Tru
     # a few real parameters: the box search below finds the destabilising point itself, exactly,
     # so the sweep's per-frequency lower bounds (most of its cost) and its refinement around
     # peaks (the interval proof raises its level at any peak the grid missed) are not needed
-    box = not any(fixed_mask) and _few_real_parameters(blk)
+    box = not any(fixed_mask) and BlockStructure(blk).few_real(6)
     if any(fixed_mask):
         sw = mu_sweep(resp, blk, grid, progress=progress, solver=_skew_solver(fixed_mask), **mussv_kw)
     else:
@@ -445,17 +445,7 @@ def _missed_peaks(coverage, resp, blk, peak_u, dt=0, n=8):
     ws = np.array([_to_omega(iv.omega, dt) for iv in high])
     res = mussv(resp(ws), blk)
     k = int(np.argmax(res.lower))
-    best = (float(res.lower[k]), float(ws[k]), res.delta[k])
-    for iv, w in zip(high, ws):  # a discontinuous real peak sits at one frequency: search it jointly
-        span = iv.radius if not dt else 2 * iv.radius / (1 + iv.omega**2) / dt  # d omega = 2 d nu / (1 + nu^2) / dt
-        cand = _joint_real_search(resp, blk, w, span)
-        if cand is not None and cand[0] > best[0]:
-            best = cand
-    return best
-
-
-def _few_real_parameters(blk, max_params=6):
-    return BlockStructure(blk).few_real(max_params)
+    return float(res.lower[k]), float(ws[k]), res.delta[k]
 
 
 def _real_box_search(A, B1, C1, D11, blk, dt, peak_u, peak_l):
@@ -475,50 +465,6 @@ def _real_box_search(A, B1, C1, D11, blk, dt, peak_u, peak_l):
     return 1.0 / t, w, Delta
 
 
-def _joint_real_search(resp, blk, w0, span, max_params=6):
-    """For purely real structures with few parameters: the smallest real Delta = diag(d_i I)
-    with det(I - M(jw) Delta) = 0 for w within span of w0, by SLSQP over (w, d, t) minimising
-    t = max |d_i| (the crossing of a real-parameter peak is a single frequency, which no grid
-    hits).  Started from the complex-structure perturbation at w0 (its real part).  Returns a
-    verified (lower, w, Delta) or None."""
-    from scipy import optimize
-
-    from .mu import verify_delta
-    from .mu.intervals import _complex_blk
-
-    st = BlockStructure(blk)
-    if not st.few_real(max_params) or not span > 0:
-        return None
-    k = len(st.blocks)
-    delta = lambda d: np.diag(np.concatenate([np.full(b.size, di) for b, di in zip(st.blocks, d)]))
-    M0 = resp([w0])[0]
-    c = mussv(M0, _complex_blk(blk), restarts=0)
-    if not c.lower > 0:
-        return None
-    d0 = np.array([np.real(c.delta[ic[0], ir[0]]) for ic, ir in zip(st.mcols, st.mrows)])
-    x0 = np.concatenate([[w0], d0, [np.abs(d0).max()]])
-    span = max(span, 1e-9 * max(w0, 1.0))
-
-    def det(x):
-        v = np.linalg.det(np.eye(st.rows) - resp([x[0]])[0] @ delta(x[1 : 1 + k]))
-        return np.array([v.real, v.imag])
-
-    cons = [{"type": "eq", "fun": det},
-            {"type": "ineq", "fun": lambda x: np.concatenate([x[-1] - x[1 : 1 + k], x[-1] + x[1 : 1 + k]])}]
-    bounds = [(max(w0 - span, 0.0), w0 + span)] + [(None, None)] * k + [(0.0, None)]
-    try:
-        res = optimize.minimize(lambda x: x[-1], x0, method="SLSQP", bounds=bounds, constraints=cons,
-                                options={"maxiter": 200, "ftol": 1e-14})
-    except (ValueError, np.linalg.LinAlgError):
-        return None
-    w, D = float(res.x[0]), delta(res.x[1 : 1 + k])
-    M = resp([w])[0]
-    if not np.any(D) or not verify_delta(M, D):
-        return None
-    return 1.0 / np.linalg.norm(D, 2), w, D
-
-
-@_one_blas_thread
 def check_certificate(result, system):
     """Re-verify a robstab or wcgain result's frequency-interval certificate against the
     uncertain system, without optimisation (a matrix inequality and a few norms per interval).
@@ -714,6 +660,8 @@ def wcgain(sys, omega=None, *, rtol=2e-3, refine_rounds=6, progress=None, guaran
     discrete system): skew mu <= g by frequency intervals on the column-scaled LFT (see
     robstab and mu.intervals); the lower bound is also evaluated where the proof's levels
     peak, so a peak between grid points is found."""
+    if not isinstance(guarantee, (bool, np.bool_)):   # before any work, as robstab checks its options
+        raise UncertainError(f"guarantee must be True or False, got {guarantee!r}")
     A, B, C, D, blk, names, nw, nz, dt, atoms = _lft_matrices(sys)
     if not _stable(A, dt):
         raise UncertainError("wcgain needs a nominally stable system")
@@ -725,8 +673,6 @@ def wcgain(sys, omega=None, *, rtol=2e-3, refine_rounds=6, progress=None, guaran
     resp = lambda w: _freq_resp(A, B, C, D, w, dt)
     sw = mu_sweep(resp, blk_aug, grid, refine_rounds=refine_rounds if omega is None else 0,
                   progress=progress, solver=_skew_solver(fixed, rtol))
-    if not isinstance(guarantee, (bool, np.bool_)):
-        raise UncertainError(f"guarantee must be True or False, got {guarantee!r}")
     lower, upper, wl, delta = sw.peak_lower, sw.peak_upper, sw.lower_frequency, sw.delta
     coverage, kind = None, "grid points only"
     if guarantee:
