@@ -275,16 +275,16 @@ def test_certify_refuses_a_mu_below_one_that_holds_at_the_grid_points_only(keys,
                                                                            monkeypatch):
     """When robstab's interval cover does not close, μ < 1 is only known at the grid points:
     certify signs nothing (the analysis runs for real; only its guarantee is withdrawn)."""
-    import qcar.robust as R
+    import qcar.uncertainty as U
 
-    real = R.robstab
+    real = U.robstab
 
     def grid_only(*a, **k):
         res = real(*a, **k)
         res.coverage, res.guarantee = None, "grid points only"
         return res
 
-    monkeypatch.setattr(R, "robstab", grid_only)
+    monkeypatch.setattr(U, "robstab", grid_only)      # the analysis certify runs (qcar.uncertainty's)
     out = tmp_path / "x.json"
     assert main(["certify", "--controller", "velocity:-3000", "--freqs", "20", "--key",
                  str(keys / "lab.key"), "--out", str(out)]) == 2
@@ -472,11 +472,12 @@ def test_the_gate_checks_the_stored_proof_without_running_an_optimiser(cert_path
     """No μ optimisation may run in the gate: mussv, robstab and the sweep are made to fail."""
     import qcar.robust as R
     import qcar.robust.analysis as A
+    import qcar.uncertainty as U
 
     def forbidden(*a, **k):
         raise AssertionError("the gate ran an optimiser")
 
-    for mod in (R, A):
+    for mod in (R, A, U):
         for name in ("robstab", "mussv", "mu_sweep"):
             if hasattr(mod, name):
                 monkeypatch.setattr(mod, name, forbidden)

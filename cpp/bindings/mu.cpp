@@ -41,8 +41,9 @@ void register_mu(py::module_& m) {
         }
         return py::make_tuple(r.value, r.x, r.evaluations, r.stopped);
       },
-      py::arg("M"), py::arg("blocks"), py::arg("x0"), py::arg("maxiter") = 300,
-      py::arg("taus") = std::vector<double>{1e-2, 1e-3, 1e-4}, py::arg("stop_below") = 0.0, py::arg("dense_max") = 200,
+      py::arg("M"), py::arg("blocks"), py::arg("x0"), py::arg("maxiter") = UpperOptions{}.maxiter,
+      py::arg("taus") = UpperOptions{}.taus, py::arg("stop_below") = UpperOptions{}.stop_below,
+      py::arg("dense_max") = UpperOptions{}.dense_max,
       "Minimise lambda_max of the D-G scaled matrix from x0: (lambda_max, x, evaluations, stopped at stop_below).");
   m.def(
       "mu_upper_lmi",
@@ -64,8 +65,8 @@ void register_mu(py::module_& m) {
         }
         return py::make_tuple(r.value, r.x, r.newton, r.converged, r.stopped);
       },
-      py::arg("M"), py::arg("blocks"), py::arg("x0"), py::arg("max_newton") = 600, py::arg("rtol") = 1e-4,
-      py::arg("stop_below") = 0.0, py::arg("weight") = LmiOptions{}.weight, py::arg("theta") = LmiOptions{}.theta,
+      py::arg("M"), py::arg("blocks"), py::arg("x0"), py::arg("max_newton") = LmiOptions{}.max_newton,
+      py::arg("rtol") = LmiOptions{}.rtol, py::arg("stop_below") = LmiOptions{}.stop_below, py::arg("weight") = LmiOptions{}.weight, py::arg("theta") = LmiOptions{}.theta,
       py::arg("centring") = LmiOptions{}.centring, py::arg("g_radius") = LmiOptions{}.g_radius,
       "The D-G LMI by the method of centres: (lambda_max, x, Newton steps, converged, stopped at stop_below).");
   m.def(

@@ -289,24 +289,38 @@ def omega_range(kind: str, Ts: float) -> list:
     return [float(w) for w in discrete_omega(Ts, 2)]
 
 
-def _model(p, ctrl, uncertainty: dict, Ts: float):
-    """The plant LFR and the closed loop the claims describe (the one certify analyses and the
-    gate re-checks the proof on). Velocity feedback F_act = R z_C_dot: the paper's continuous
-    loop with the 1.5 Ts Padé delay (LOOP_DELAY). A state-space controller: the sampled-data
-    loop (SAMPLED_DATA_LOOP), μ on the unit circle."""
+def _spec(p, uncertainty: dict):
+    """claims.uncertainty as a qcar.uncertainty.UncertaintySpec (checked against the rig)."""
     from qcar import uncertainty as U
 
     spec = U.UncertaintySpec(m_range=tuple(uncertainty["mass_range"]),
                              eta_c=uncertainty["param_unc"], eta_d=uncertainty["param_unc"],
                              input_unc=uncertainty["input_unc"])
     spec.check(p)
+    return spec
+
+
+def _plant(p, ctrl, spec, uncertainty: dict):
+    """The plant LFR the claims' analysis uses (with the outputs a state-space controller measures)."""
+    from qcar import uncertainty as U
+
     if controller_claims(ctrl)["kind"] == "velocity":
-        plant = U.plant_lfr(p, spec, uncertainty["lfr"], order=uncertainty["order"])
-        loop = U.rs_setup(p, plant, spec, ctrl.R, Ts=Ts, pade_order=LOOP_DELAY["pade_order"])
-    else:
-        plant = U.controller_plant(p, spec, ctrl, uncertainty["lfr"], order=uncertainty["order"])
-        loop = U.discrete_closed_loop(p, plant, spec, ctrl, Ts, SAMPLED_DATA_LOOP["physical_delay_pade_order"])
-    return spec, plant, loop
+        return U.plant_lfr(p, spec, uncertainty["lfr"], order=uncertainty["order"])
+    return U.controller_plant(p, spec, ctrl, uncertainty["lfr"], order=uncertainty["order"])
+
+
+def _loop(p, ctrl, uncertainty: dict, Ts: float):
+    """The closed loop the claims describe, built as qcar.uncertainty.analyse /
+    analyse_controller build it (certify checks the proof on it before signing, so the two
+    cannot drift apart unnoticed). Velocity feedback: the paper's continuous loop with the 1.5 Ts
+    Padé delay (LOOP_DELAY); a state-space controller: the sampled-data loop (SAMPLED_DATA_LOOP)."""
+    from qcar import uncertainty as U
+
+    spec = _spec(p, uncertainty)
+    plant = _plant(p, ctrl, spec, uncertainty)
+    if controller_claims(ctrl)["kind"] == "velocity":
+        return U.rs_setup(p, plant, spec, ctrl.R, Ts=Ts, pade_order=LOOP_DELAY["pade_order"])
+    return U.discrete_closed_loop(p, plant, spec, ctrl, Ts, SAMPLED_DATA_LOOP["physical_delay_pade_order"])
 
 
 def analyse(p, controller, uncertainty: dict, Ts: float, freqs: int) -> tuple[dict, dict | None]:
@@ -315,15 +329,18 @@ def analyse(p, controller, uncertainty: dict, Ts: float, freqs: int) -> tuple[di
     axis (unit circle) by intervals with their D-G scalings; None when μ is not below 1.
     CertificateError when μ < 1 only at the grid points (the cover did not close)."""
     from qcar import uncertainty as U
-    from qcar.robust import robstab
 
     ctrl = _as_controller(controller)
-    kind = controller_claims(ctrl)["kind"]
-    spec, plant, loop = _model(p, ctrl, uncertainty, Ts)
-    omega = U.continuous_omega(freqs) if kind == "velocity" else U.discrete_omega(Ts, freqs)
-    res = robstab(loop, omega, dynamic_values=False)   # the claims need the parameters only
-    a = U.mu_analysis(p, spec, plant, omega, res)
-    fin = lambda v: float(v) if math.isfinite(v) else None   # noqa: E731
+    spec = _spec(p, uncertainty)
+    plant = _plant(p, ctrl, spec, uncertainty)
+    if controller_claims(ctrl)["kind"] == "velocity":
+        a = U.analyse(p, spec, ctrl.R, plant=plant, omega=U.continuous_omega(freqs), Ts=Ts,
+                      pade_order=LOOP_DELAY["pade_order"])
+    else:   # (the claims need the parameters' values only, not the dynamic atoms')
+        a = U.analyse_controller(p, spec, ctrl, plant=plant, omega=U.discrete_omega(Ts, freqs), Ts=Ts,
+                                 pade_order=SAMPLED_DATA_LOOP["physical_delay_pade_order"], dynamic_values=False)
+    res = a.result
+    fin = lambda v: float(v) if math.isfinite(v) else None   # noqa: E731  (JSON has no inf)
     result = {"mu_upper_peak": fin(a.mu_upper_peak), "mu_lower_peak": fin(a.mu_lower_peak),
               "critical_frequency": fin(a.critical_frequency),
               "robustly_stable": bool(a.robustly_stable)}
@@ -722,7 +739,7 @@ def verify_proof(claims: dict, params, controller=None) -> dict:
     key = claims_digest({"claims": claims, "rig": rig_digest(params)})
     if key in _VERIFIED:
         return _VERIFIED[key]
-    _, _, loop = _model(params, controller, claims["uncertainty"], claims["loop"]["Ts"])
+    loop = _loop(params, controller, claims["uncertainty"], claims["loop"]["Ts"])
     chk = check_certificate(SimpleNamespace(coverage=_proof_coverage(claims["proof"]), lower=None), loop)
     if not chk.ok:
         more = f" (and {len(chk.problems) - 1} more)" if len(chk.problems) > 1 else ""
