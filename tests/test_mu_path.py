@@ -138,3 +138,28 @@ def test_prescreen_gives_the_same_bounds_with_fewer_screened_frequencies(R, eta,
     ua = dict(zip(a.omega, a.upper))
     ub = dict(zip(b.omega, b.upper))
     assert sum(ub[w] > ua[w] * (1 + 1e-9) for w in common) > len(common) // 2  # most were not screened
+
+
+def test_prescreen_ladder_leaves_no_frequency_below_the_top_above_the_peak(monkeypatch):
+    """prescreen's ladder (balanced frame, 5 iterations, the 40-iteration screening, the full run):
+    fewer frequencies at each step up, and the sweep ends only when every frequency not fully
+    optimised has a (valid) bound at most the best fully optimised one, which is then the peak."""
+    from qcar.robust.mu import sweep
+
+    calls = []
+    real = sweep.mussv
+
+    def recording(Ms, blk, **kw):
+        res = real(Ms, blk, **kw)
+        calls.append((kw["maxiter"], res.upper.copy()))
+        return res
+
+    monkeypatch.setattr(sweep, "mussv", recording)
+    spec = U.UncertaintySpec(m_range=(45.0, 125.0), eta_c=0.0, eta_d=0.0, input_unc=0.05)
+    a = U.analyse(P, spec, -7000.0, plant=U.plant_lfr(P, spec, "reduced"), prescreen=True)
+    ladder = sorted({m for m, _ in calls})
+    assert ladder == [0, sweep._QUICK_MAXITER, 40, 300]
+    counts = {m: sum(len(u) for mm, u in calls if mm == m) for m in ladder}
+    assert counts[0] > counts[5] > counts[40] > 0 and counts[300] > 0  # fewer frequencies each step up
+    full = np.concatenate([u for m, u in calls if m == 300])
+    assert a.result.sweep.peak_upper == pytest.approx(full.max(), rel=1e-12)

@@ -76,9 +76,15 @@ def mu_sweep(sys, blk, omega=None, *, refine_rounds=10, n_peaks=3, lower="peaks"
     ct = _sys.modules.get("control")
     screening = solver is None and screen_maxiter is not None
     solver = solver or mussv
-    full_kw = dict(mussv_kw)
-    screen_kw = {**mussv_kw, "maxiter": min(screen_maxiter, mussv_kw.get("maxiter", 300))} if screening else full_kw
     prescreen = bool(prescreen) and screening and lower is not True
+    # the iteration counts a frequency's upper bound climbs, cheapest first; the last is the full one
+    full_maxiter = mussv_kw.pop("maxiter", 300 if screening else None)  # (None: the solver's default)
+    ladder = [full_maxiter]
+    if screening:
+        screen = min(screen_maxiter, full_maxiter)
+        quick = [0, min(_QUICK_MAXITER, screen)] if prescreen else []  # (the frame alone, then a few iterations)
+        ladder = sorted(set(quick + [screen, full_maxiter]))
+    top = len(ladder) - 1
 
     is_lti = ct is not None and isinstance(sys, ct.LTI)
     if omega is None and is_lti and isinstance(sys, ct.FrequencyResponseData):
@@ -93,17 +99,16 @@ def mu_sweep(sys, blk, omega=None, *, refine_rounds=10, n_peaks=3, lower="peaks"
     store = {}
     response = (lambda ws: frequency_response(sys, ws)) if is_lti else sys
 
-    polished = set()  # frequencies bounded with the full iteration count
-    framed = set()  # frequencies bounded by the balanced frame only (prescreen), not screened yet
+    level = {}  # frequency -> index in ladder of the iteration count its upper bound has had
     truncated = [False]  # some lower-bound search stopped at max_time
     certs = {}  # frequency -> (bound, (D_l, D_r, G)) certifying it (solvers with scalings only)
 
-    def evaluate(ws, with_lower, full=not screening, frame_only=False):
-        ws = np.array([w for w in ws if w not in store or (with_lower and np.isnan(store[w][1]))
-                       or (full and w not in polished) or (not frame_only and w in framed)])
+    def evaluate(ws, with_lower, lev=top):
+        # (in frequency order: each matrix's frame is warm-started from its neighbour's, upper.block_frame)
+        ws = np.array(sorted(w for w in ws if w not in store or (with_lower and np.isnan(store[w][1])) or level[w] < lev))
         if ws.size == 0:
             return
-        kw = full_kw if full else {**screen_kw, "maxiter": 0} if frame_only else screen_kw
+        kw = mussv_kw if ladder[lev] is None else {**mussv_kw, "maxiter": ladder[lev]}
         res = solver(response(ws), blk, lower=with_lower, progress=progress, **kw)
         truncated[0] |= bool(np.any(getattr(res, "lower_truncated", False)))
         for i, w in enumerate(ws):
@@ -114,24 +119,27 @@ def mu_sweep(sys, blk, omega=None, *, refine_rounds=10, n_peaks=3, lower="peaks"
             sc = getattr(res, "scalings", None)
             if sc is not None and (w not in certs or res.upper[i] <= certs[w][0]):
                 certs[w] = (float(res.upper[i]), (sc.D_l[i], sc.D_r[i], sc.G[i]))
-            if full:
-                polished.add(w)
-            (framed.add if frame_only else framed.discard)(w)
+            level[w] = max(level.get(w, 0), lev)
 
     def polish():
-        # re-optimise, largest screened bound first, until none exceeds the best full bound
+        # Climb the ladder, largest bound first, until no bound below the top level exceeds the
+        # best top-level one (the peak is then the same as with full iterations everywhere).  The
+        # four largest are taken to the top together; below it, every frequency of the lowest level
+        # among them that is above the best top-level bound climbs one step (one batch: its
+        # neighbours' frames warm-start each other), or only those four before there is one.
         while screening:
-            peak = max((store[w][0] for w in polished), default=-np.inf)
-            todo = sorted((w for w in store if w not in polished and store[w][0] > peak),
-                          key=lambda w: -store[w][0])[:4]
+            peak = max((store[w][0] for w in store if level[w] == top), default=-np.inf)
+            todo = sorted((w for w in store if level[w] < top and store[w][0] > peak), key=lambda w: -store[w][0])
             if not todo:
                 return
-            if framed.intersection(todo):  # screen first: all frame-only points above the best full bound
-                evaluate([w for w in framed if store[w][0] > peak] if np.isfinite(peak) else todo, False)
+            lev = min(level[w] for w in todo[:4])
+            if lev == top - 1:
+                evaluate(todo[:4], False)
             else:
-                evaluate(todo, False, full=True)
+                batch = todo if np.isfinite(peak) else todo[:4]
+                evaluate([w for w in batch if level[w] == lev], False, lev + 1)
 
-    evaluate(omega, lower is True, frame_only=prescreen)
+    evaluate(omega, lower is True, 0)
     polish()
     fr = is_lti and isinstance(sys, ct.FrequencyResponseData)
     for _ in range(0 if fr else refine_rounds):
@@ -146,7 +154,7 @@ def mu_sweep(sys, blk, omega=None, *, refine_rounds=10, n_peaks=3, lower="peaks"
             new.extend(np.geomspace(lo_w, hi_w, 7)[1:-1] if lo_w > 0 else np.linspace(lo_w, hi_w, 7)[1:-1])
         if not new:
             break
-        evaluate(new, lower is True, frame_only=prescreen)
+        evaluate(new, lower is True, 0)
         polish()
     ws = np.array(sorted(store))
     if lower == "peaks":
@@ -162,7 +170,7 @@ def mu_sweep(sys, blk, omega=None, *, refine_rounds=10, n_peaks=3, lower="peaks"
             band = np.flatnonzero((ws >= ws[k] / 1.1) & (ws <= ws[k] * 1.1))
             near = {k, *band[np.linspace(0, len(band) - 1, min(len(band), 8)).round().astype(int)]}
             for part in ([k], sorted(near - {k})):  # the peak itself first: it sets the floor for its band
-                evaluate(ws[[i for i in part if ub[i] > best]], True, full=True)
+                evaluate(ws[[i for i in part if ub[i] > best]], True)
                 best = max([best] + [store[w][1] for w in ws[part] if np.isfinite(store[w][1])])
     ub = np.array([store[w][0] for w in ws])
     lb = np.array([store[w][1] for w in ws])
@@ -171,6 +179,12 @@ def mu_sweep(sys, blk, omega=None, *, refine_rounds=10, n_peaks=3, lower="peaks"
     return SweepResult(ws, ub, lb, float(ub[ku]), float(np.nan_to_num(lb[kl])), float(ws[ku]), float(ws[kl]),
                        store[ws[kl]][2], certificates=[(w, *certs[w]) for w in ws if w in certs],
                        lower_truncated=truncated[0])
+
+
+# prescreen's step between the balanced frame (0 iterations) and the screening: 5 iterations per
+# stage already bring the paper LFR's 21x21 bound within ~1 % of the screened one away from the
+# peak, at ~1/3 of the screening's cost, so few frequencies still need the 40 iterations
+_QUICK_MAXITER = 5
 
 
 def _local_maxima(y):
