@@ -58,8 +58,8 @@ def test_cpp_osborne_and_frame_are_the_python_reference():
     x_py, x_c = upper_mod.osborne(Mp, st), upper_mod.osborne(Mp, st, engine="cpp")
     np.testing.assert_allclose(x_c, x_py, rtol=0, atol=1e-12)
     for M, x in zip(Mp, x_py):
-        T_py, _, Mb_py, err_py = upper_mod.block_frame(M, st, x)
-        T_c, _, Mb_c, err_c = upper_mod.block_frame(M, st, x, engine="cpp")
+        T_py, _, Mb_py, err_py, _ = upper_mod.block_frame(M, st, x)
+        T_c, _, Mb_c, err_c, _ = upper_mod.block_frame(M, st, x, engine="cpp")
         np.testing.assert_allclose(Mb_c, Mb_py, rtol=1e-9, atol=1e-9 * np.abs(Mb_py).max())
 
 

@@ -47,6 +47,30 @@ def test_the_lmi_bound_is_never_looser_than_bfgs_and_certified(rig, monkeypatch)
     assert np.all(up <= np.array(old) * (1 + 1e-3))  # the issue's 0.1 %, at every frequency
     assert np.all(up <= np.array(ref) * (1 + 1e-3))  # and against the pure-Python reference
     assert np.median(up / np.array(old)) < 1 - 1e-3  # tighter, typically (the optimal D-G bound)
+    # upper bounds alone are solved in Osborne's frame first (_upper_in_frame's osborne_first), with
+    # the lower bound in the rotated frame: where the LMI converges the optimum is the same
+    rotated = np.array([mussv(M, blk, engine="cpp").upper for M in Ms[:6]])
+    np.testing.assert_allclose(up[:6], rotated, rtol=1e-3)
+
+
+def test_upper_bounds_alone_skip_the_frame_rotation_where_the_lmi_converges(rig, monkeypatch):
+    """osborne_first: the rotated frame is computed only where the LMI in Osborne's frame did not
+    converge (the three highest frequencies here) and for lower bounds."""
+    Ms, blk = rig
+    calls = []
+    real = upper_mod.block_frame
+
+    def counting(*args, **kw):
+        calls.append(kw.get("full", True))
+        return real(*args, **kw)
+
+    monkeypatch.setattr(upper_mod, "block_frame", counting)
+    for M in Ms[:4]:
+        mussv(M, blk, lower=False, engine="cpp")
+    assert calls == [False] * 4
+    calls.clear()
+    mussv(Ms[0], blk, engine="cpp")
+    assert calls[0] is True
 
 
 def test_the_lmi_bound_is_cvxpys_optimum(rig):
@@ -72,9 +96,11 @@ def test_the_lmi_bound_is_cvxpys_optimum(rig):
             assert ours <= mussv(Mfull, blk, lower=False, engine="python").upper * (1 + 1e-3)
 
 
-def test_a_wrong_lmi_result_cannot_make_the_bound_unsound(rig, monkeypatch):
+@pytest.mark.parametrize("lower", [True, False])
+def test_a_wrong_lmi_result_cannot_make_the_bound_unsound(rig, monkeypatch, lower):
     """The bound is numpy's lambda_max at whatever the LMI solver returns, even when it claims
-    convergence: garbage parameters give a looser bound, still certified."""
+    convergence: garbage parameters give a looser bound, still certified (in the rotated frame,
+    and in Osborne's frame, where an upper bound alone accepts a converged LMI at once)."""
     Ms, blk = rig
     truth = [mussv(M, blk, engine="python") for M in Ms[::3]]
     rng = np.random.default_rng(1)
@@ -90,7 +116,7 @@ def test_a_wrong_lmi_result_cannot_make_the_bound_unsound(rig, monkeypatch):
     monkeypatch.setattr(upper_mod, "_core", lambda: Broken())
     looser = 0
     for M, t in zip(Ms[::3], truth):
-        res = mussv(M, blk, engine="cpp")
+        res = mussv(M, blk, engine="cpp", lower=lower)
         assert certified(M, blk, res)
         assert res.upper >= t.lower * (1 - 1e-9)
         looser += res.upper > t.upper * (1 + 1e-3)

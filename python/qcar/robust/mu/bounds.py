@@ -111,8 +111,9 @@ def mussv(M, blk, *, lower=True, restarts=2, refine=None, maxiter=300, seed=0, w
     Ms = Ms / c[:, None, None]
     Mp = st.pad(Ms)
     logd = osborne(Mp, st, engine=engine)
-    rng = np.random.default_rng(seed)
-    rng_power = np.random.default_rng([seed, 1])  # own stream: the search's starts are unchanged
+    # (the lower-bound searches' streams; the power iteration has its own, so that the search's
+    # starts do not depend on it.  Not made for upper bounds only: ~15 us of a 5x5 call's ~2 ms)
+    rng, rng_power = (np.random.default_rng(seed), np.random.default_rng([seed, 1])) if lower else (None, None)
     up, lo, deltas, Dls, Drs, Gs, cut = [], [], [], [], [], [], []
     x_prev = frame = None  # (frame: the previous matrix's, the C++ engine's warm start; upper.block_frame)
     with _single_thread_blas():
@@ -197,7 +198,8 @@ def _mussv_one(M, Mp, st, logd, x_prev, lower, restarts, refine, maxiter, rng, t
         return 0.0, 0.0, np.zeros((st.cols, st.rows), complex), _unit_scalings(st), None, frame
     # (maxiter 0, a screening value: the Osborne frame, the full one costs more than it gains)
     upper, beta, s, x, prob, T0i, (Dl, Dr, G) = _upper_in_frame(M, Mp, st, logd, x_prev, maxiter, target,
-                                                                full=maxiter > 0, engine=engine, frame=frame)
+                                                                full=maxiter > 0, engine=engine, frame=frame,
+                                                                osborne_first=not lower)
     lb, D = 0.0, np.zeros((st.cols, st.rows), complex)
     if lower:
         lb, D = _lower_in_frame(M, Mp, st, prob, x, T0i, beta, s, restarts, rng, rng_power, lower != "fast",

@@ -129,7 +129,7 @@ def block_frame(Mp, st, logd, sweeps=30, tol=1e-3, full=True, engine="python", s
     ||R^-1||, returned so that the bound can account for it (_upper_in_frame).  Where err
     exceeds _FRAME_RTOL of the balanced norm (a block that needs a huge rotation, or a decoupled
     direction that the Frobenius step keeps stretching) the frame falls back to Osborne's.
-    Returns (T, T^-1, M' = T M T^-1, err; err = 0 for Osborne's frame).  engine "cpp" runs the
+    Returns (T, T^-1, M' = T M T^-1, err, ||M'||; err = 0 for Osborne's frame).  engine "cpp" runs the
     sweeps in C++ (the same arithmetic; everything after them, err included, stays here).
 
     start (engine "cpp"): T^-1 of the previous matrix's frame in a frequency-ordered stack
@@ -154,9 +154,10 @@ def block_frame(Mp, st, logd, sweeps=30, tol=1e-3, full=True, engine="python", s
         Ri = np.linalg.inv(R)
         Mt = R @ Mo @ Ri  # directly, not the sweeps' running product
         err = np.finfo(float).eps * st.size * _norm2(R) * _norm2(Mo) * _norm2(Ri)
-        if err <= _FRAME_RTOL * _norm2(Mt):
-            return R * e[None, :], Ri / e[:, None], Mt, err
-    return np.diag(e).astype(complex), np.diag(1 / e).astype(complex), Mo, 0.0
+        norm = _norm2(Mt)
+        if err <= _FRAME_RTOL * norm:
+            return R * e[None, :], Ri / e[:, None], Mt, err, norm
+    return np.diag(e).astype(complex), np.diag(1 / e).astype(complex), Mo, 0.0, _norm2(Mo)
 
 
 _WARM_SWEEPS = 10  # frame sweeps from a neighbour's frame (block_frame's start)
@@ -219,6 +220,7 @@ class _Upper:
     def __init__(self, Mp, st):
         self.M, self.st, self.S = Mp, st, st.size
         self.stop_below = 0.0  # stop early once lambda_max is below this (a target reached)
+        self.lmi_done = False  # the C++ LMI solver converged (or reached stop_below) on it
         layout = getattr(st, "_upper_layout", None)  # (index maps: once per structure)
         if layout is None:
             layout = st._upper_layout = self._layout(st)
@@ -425,6 +427,7 @@ def _upper_one_cpp(prob, x0, maxiter, taus):
     arithmetic, so an error there can only make the bound looser, not wrong."""
     lmi = _upper_lmi(prob, maxiter)
     if lmi is not None and lmi[2]:
+        prob.lmi_done = True
         return float(np.sqrt(max(lmi[0], 0.0))), lmi[1], prob
     _, x, _, _ = _core().mu_upper_minimise(prob.M, prob.blocks, np.asarray(x0, float), maxiter,
                                            list(taus or _TAUS), prob.stop_below, _DENSE_BFGS_MAX)
@@ -446,6 +449,14 @@ _LMI_WARM, _LMI_WARM_TAUS = 80, _TAUS[:1]
 _LMI_RTOL = 1e-4  # relative accuracy of the LMI's lambda (the bound's square)
 
 
+def _lmi_applies(st, maxiter):
+    """Whether the C++ engine solves the D-G LMI for this structure and iteration count."""
+    n = getattr(st, "_upper_layout", None)
+    n = _Upper._layout(st)[3] if n is None else n[3]
+    core = _core()
+    return n <= _LMI_MAX and maxiter >= _LMI_MIN_MAXITER and core is not None and hasattr(core, "mu_upper_lmi")
+
+
 def _upper_lmi(prob, maxiter):
     """(lambda, x, done) from the C++ method of centres on the D-G LMI (qcar/mu_lmi.hpp), started
     from a short BFGS run, with at most maxiter Newton steps, or None where it does not apply.
@@ -453,7 +464,7 @@ def _upper_lmi(prob, maxiter):
     stop level.  None for large structures (the Newton system grows as n^2: BFGS there) and
     screening runs."""
     core = _core()
-    if prob.n > _LMI_MAX or maxiter < _LMI_MIN_MAXITER or not hasattr(core, "mu_upper_lmi"):
+    if not _lmi_applies(prob.st, maxiter):
         return None
     _, x, _, stopped = core.mu_upper_minimise(prob.M, prob.blocks, np.zeros(prob.n), _LMI_WARM, list(_LMI_WARM_TAUS),
                                               prob.stop_below, _DENSE_BFGS_MAX)
@@ -498,10 +509,12 @@ def check_upper_bound(M, blk, beta, scalings, rtol=1e-8):
     return _certified(M, st, beta / c, Dl, Dr, G / c, rtol, with_lmax=True)
 
 
-def _certified(M, st, beta, Dl, Dr, G, rtol=1e-8, with_lmax=False):
-    """check_upper_bound on parsed input: ok (and lambda_max)."""
+def _certified(M, st, beta, Dl, Dr, G, rtol=1e-8, with_lmax=False, structure=True):
+    """check_upper_bound on parsed input: ok (and lambda_max).  structure=False: D and G are known
+    to have the structure (built from the optimiser's block-diagonal T and Ghat, _scalings_from),
+    only the inequality is checked."""
     scale = max(np.abs(Dl).max(), np.abs(Dr).max(), 1e-300)
-    ok = _structure_ok(st, Dl, Dr, G, 1e-9 * scale)
+    ok = not structure or _structure_ok(st, Dl, Dr, G, 1e-9 * scale)
     L = M.conj().T @ Dl @ M - beta**2 * Dr + 1j * (G @ M - M.conj().T @ G.conj().T)
     L = 0.5 * (L + L.conj().T)
     lmax = np.linalg.eigvalsh(L)[-1]
@@ -553,15 +566,24 @@ def _block_masks(st):
     return masks
 
 
-def _upper_in_frame(M, Mp, st, logd, x_prev, maxiter, target, full=True, engine="python", frame=None):
+def _upper_in_frame(M, Mp, st, logd, x_prev, maxiter, target, full=True, engine="python", frame=None,
+                    osborne_first=False):
     """Upper bound and certificate from the optimiser run on the balanced frame T0 M T0^-1
     (mu is homogeneous and similarity-invariant), normalised by its norm (the starting bound)
     so that the objective starts at 1 whatever the scaling of M.  The certificate is checked
     on M itself; if a rotated frame's fails, the bound is recomputed in Osborne's frame.
     frame: a neighbour's T0^-1 to start the frame from (block_frame's start).
+    osborne_first: where the C++ engine solves the D-G LMI (_upper_lmi), try Osborne's frame
+    first and keep it if the LMI converges there: its optimum does not depend on the frame, so
+    the rotation (and its rounding margin) buys nothing; the rotated frame is for the BFGS
+    fallback.  (Not for lower bounds: their search needs the rotated frame, _lower_in_frame.)
     Returns (upper, beta, s, x, problem, T0^-1, (D_l, D_r, G)) with upper >= beta * s."""
-    T0, T0i, Mb, err = block_frame(Mp, st, logd, full=full, engine=engine, start=frame)
-    s = _norm2(Mb)
+    osb = None
+    if osborne_first and full and engine == "cpp" and _lmi_applies(st, maxiter):
+        osb = _upper_in_frame(M, Mp, st, logd, x_prev, maxiter, target, full=False, engine=engine)
+        if osb[4].lmi_done:
+            return osb
+    T0, T0i, Mb, err, s = block_frame(Mp, st, logd, full=full, engine=engine, start=frame)
     Mn = Mb / s
     tn = None if target is None else target / s
     beta, x, prob = _upper_one(Mn, st, None, maxiter, target=tn, engine=engine)
@@ -573,9 +595,9 @@ def _upper_in_frame(M, Mp, st, logd, x_prev, maxiter, target, full=True, engine=
     G = G * s  # undo the normalisation: the LMI in M has G scaled by ||M||
     upper = _rounding_safe(prob, x, beta, err / s) * s
     if err > 0:
-        ok = _certified(M, st, upper * (1 + 1e-6), Dl, Dr, G)
-        if not ok or upper > beta * s * (1 + _RERUN_RTOL[engine]):
-            osb = _upper_in_frame(M, Mp, st, logd, x_prev, maxiter, target, full=False, engine=engine)
+        ok = _certified(M, st, upper * (1 + 1e-6), Dl, Dr, G, structure=False)  # (the frame's rounding)
+        if not ok or upper > beta * s * (1 + _RERUN_RTOL[engine]) or osb is not None:
+            osb = osb or _upper_in_frame(M, Mp, st, logd, x_prev, maxiter, target, full=False, engine=engine)
             if not ok or osb[0] < upper:
                 return osb
     return upper, beta, s, x, prob, T0i, (Dl, Dr, G)
