@@ -71,6 +71,13 @@ def test_upper_bounds_alone_skip_the_frame_rotation_where_the_lmi_converges(rig,
     calls.clear()
     mussv(Ms[0], blk, engine="cpp")
     assert calls[0] is True
+    # a screening bound (a few iterations, mu_sweep's ladder) stays in Osborne's frame too: still certified
+    calls.clear()
+    quick = mussv(Ms[:4], blk, lower=False, engine="cpp", maxiter=upper_mod._ROTATE_MIN_MAXITER - 1)
+    assert calls == [False] * 4
+    for k, M in enumerate(Ms[:4]):
+        sc = type(quick.scalings)(quick.scalings.D_l[k], quick.scalings.D_r[k], quick.scalings.G[k])
+        assert check_upper_bound(M, blk, quick.upper[k] * (1 + 1e-9) + 1e-14, sc)[0]
 
 
 def test_the_lmi_bound_is_cvxpys_optimum(rig):

@@ -9,7 +9,7 @@ import numpy as np
 from .lmi import _try_lmi
 from .lower import Budget, _lower_bound, verify_delta
 from .structure import BlockStructure, MuInputError, MuResult, Scalings, _power_of_two_scale, _unit_scalings
-from .upper import _upper_in_frame, osborne, resolve_engine
+from .upper import _ROTATE_MIN_MAXITER, _upper_in_frame, osborne, resolve_engine
 
 
 @functools.lru_cache(maxsize=1)
@@ -196,9 +196,11 @@ def _mussv_one(M, Mp, st, logd, x_prev, lower, restarts, refine, maxiter, rng, t
     rng_power = rng if rng_power is None else rng_power
     if not np.any(Mp):
         return 0.0, 0.0, np.zeros((st.cols, st.rows), complex), _unit_scalings(st), None, frame
-    # (maxiter 0, a screening value: the Osborne frame, the full one costs more than it gains)
+    # (a screening value, maxiter 0 or, for an upper bound alone, below _ROTATE_MIN_MAXITER: Osborne's
+    # frame, the rotated one costs more than it gains)
+    full = maxiter > 0 and (bool(lower) or maxiter >= _ROTATE_MIN_MAXITER)
     upper, beta, s, x, prob, T0i, (Dl, Dr, G) = _upper_in_frame(M, Mp, st, logd, x_prev, maxiter, target,
-                                                                full=maxiter > 0, engine=engine, frame=frame,
+                                                                full=full, engine=engine, frame=frame,
                                                                 osborne_first=not lower)
     lb, D = 0.0, np.zeros((st.cols, st.rows), complex)
     if lower:

@@ -161,6 +161,11 @@ def block_frame(Mp, st, logd, sweeps=30, tol=1e-3, full=True, engine="python", s
 
 
 _WARM_SWEEPS = 10  # frame sweeps from a neighbour's frame (block_frame's start)
+# mussv's iteration count below which the upper bound stays in Osborne's frame: on the paper LFR's
+# 21x21 (delta_TP x20) the rotation costs as much as ~10 optimiser iterations, and a bound of a few
+# iterations only screens frequencies (mu_sweep's ladder); there the rotation doubled its cost and
+# left the same frequencies to screen further (the sweep's peak is the same to 1e-12)
+_ROTATE_MIN_MAXITER = 10
 
 
 def _warm_start(Mo, rep, e, start):
