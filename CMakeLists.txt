@@ -41,6 +41,9 @@ target_link_libraries(qcar_core PUBLIC Eigen3::Eigen SUNDIALS::cvode_shared SUND
   SUNDIALS::sunlinsoldense_shared SUNDIALS::sunmatrixdense_shared Threads::Threads)
 # errno is never read: lets the compiler inline sqrt (8 % fewer instructions per step, callgrind)
 target_compile_options(qcar_core PRIVATE -Wall -Wextra -fno-math-errno)
+# complex products and quotients without C99 Annex G's NaN + jNaN recovery (the mu code checks
+# finiteness itself; finite results are unchanged): the D-G LMI's Newton step 13 % faster
+set_source_files_properties(cpp/src/mu_upper.cpp cpp/src/mu_lmi.cpp PROPERTIES COMPILE_OPTIONS -fcx-fortran-rules)
 
 if(QCAR_BUILD_PYTHON)
   find_package(Python 3.10 COMPONENTS Interpreter Development.Module REQUIRED)
