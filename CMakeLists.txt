@@ -42,7 +42,8 @@ target_link_libraries(qcar_core PUBLIC Eigen3::Eigen SUNDIALS::cvode_shared SUND
 # errno is never read: lets the compiler inline sqrt (8 % fewer instructions per step, callgrind)
 target_compile_options(qcar_core PRIVATE -Wall -Wextra -fno-math-errno)
 # complex products and quotients without C99 Annex G's NaN + jNaN recovery (the mu code checks
-# finiteness itself; finite results are unchanged): the D-G LMI's Newton step 13 % faster
+# finiteness itself; finite products are unchanged, quotients may differ in the last bit, and the
+# bound is numpy's lambda_max anyway): the D-G LMI's Newton step 13 % faster
 set_source_files_properties(cpp/src/mu_upper.cpp cpp/src/mu_lmi.cpp PROPERTIES COMPILE_OPTIONS -fcx-fortran-rules)
 
 if(QCAR_BUILD_PYTHON)
