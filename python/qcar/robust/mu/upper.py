@@ -69,7 +69,10 @@ def osborne(Mp, st, sweeps=30, engine="python"):
     norms; it minimises the Frobenius norm, a good start for the spectral-norm problem.
     engine "cpp": the same sweeps in C++ (the Python loop over groups cost ~2 ms a call)."""
     if engine == "cpp":
-        return _core().mu_osborne(list(Mp), [[int(i) for i in g] for g in _groups(st)], sweeps)
+        groups = getattr(st, "_osborne_groups", None)  # (once per structure)
+        if groups is None:
+            groups = st._osborne_groups = [[int(i) for i in g] for g in _groups(st)]
+        return _core().mu_osborne(list(Mp), groups, sweeps)
     A = np.abs(Mp) ** 2
     N, S, _ = A.shape
     x = np.zeros((N, S))
