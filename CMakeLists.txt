@@ -44,7 +44,11 @@ target_compile_options(qcar_core PRIVATE -Wall -Wextra -fno-math-errno)
 # complex products and quotients without C99 Annex G's NaN + jNaN recovery (the mu code checks
 # finiteness itself; finite products are unchanged, quotients may differ in the last bit, and the
 # bound is numpy's lambda_max anyway): the D-G LMI's Newton step 13 % faster
-set_source_files_properties(cpp/src/mu_upper.cpp cpp/src/mu_lmi.cpp PROPERTIES COMPILE_OPTIONS -fcx-fortran-rules)
+include(CheckCXXCompilerFlag)
+check_cxx_compiler_flag(-fcx-fortran-rules QCAR_HAVE_CX_FORTRAN_RULES)  # (GCC's; other compilers: without)
+if(QCAR_HAVE_CX_FORTRAN_RULES)
+  set_source_files_properties(cpp/src/mu_upper.cpp cpp/src/mu_lmi.cpp PROPERTIES COMPILE_OPTIONS -fcx-fortran-rules)
+endif()
 
 if(QCAR_BUILD_PYTHON)
   find_package(Python 3.10 COMPONENTS Interpreter Development.Module REQUIRED)

@@ -55,7 +55,7 @@ def test_the_lmi_bound_is_never_looser_than_bfgs_and_certified(rig, monkeypatch)
 
 def test_upper_bounds_alone_skip_the_frame_rotation_where_the_lmi_converges(rig, monkeypatch):
     """osborne_first: the rotated frame is computed only where the LMI in Osborne's frame did not
-    converge (the three highest frequencies here) and for lower bounds."""
+    converge (the highest frequencies here) and for lower bounds."""
     Ms, blk = rig
     calls = []
     real = upper_mod.block_frame
@@ -68,6 +68,10 @@ def test_upper_bounds_alone_skip_the_frame_rotation_where_the_lmi_converges(rig,
     for M in Ms[:4]:
         mussv(M, blk, lower=False, engine="cpp")
     assert calls == [False] * 4
+    calls.clear()  # where the LMI does not converge (the highest frequencies), the rotated frame decides
+    for M in Ms[6:]:
+        mussv(M, blk, lower=False, engine="cpp")
+    assert True in calls
     calls.clear()
     mussv(Ms[0], blk, engine="cpp")
     assert calls[0] is True
@@ -142,3 +146,42 @@ def test_where_the_lmi_does_not_converge_bfgs_decides():
     ref = mussv(M, [[-1, 0]], lower=False, engine="python")
     assert res.upper <= ref.upper * (1 + 1e-3) + 1e-12
     assert certified(M, [[-1, 0]], res)
+
+
+def test_rotated_frame_scalings_that_are_not_positive_definite_are_not_returned(monkeypatch):
+    """T^H T of an ill-conditioned rotated frame need not be positive definite in floating point:
+    on the paper LFR with 40 % strut and 20 % input uncertainty (R = -3000), the interval proof's
+    stack of gap midpoints at 8e3..3e5 rad/s, stopped at its target, gives such D (eigenvalues
+    -1e-3 .. 5e14) in the rotated frame.  They are caught on M (_certified) and the bound comes
+    from Osborne's frame, where it certifies (without the positive-definiteness check the interval
+    proof of that case did not converge).  (Known, as before this check: where the optimiser's
+    own T is that ill-conditioned in Osborne's frame, here at 3.4e5 rad/s, the returned D is not
+    positive definite either; the interval proof gives such a point no interval and places others.)"""
+    from qcar.robust.mu.intervals import LFTData
+
+    p = qcar.Params.testrig()
+    spec = U.UncertaintySpec(m_range=(45.0, 125.0), eta_c=0.4, eta_d=0.4, input_unc=0.2)
+    cl = U.rs_setup(p, U.plant_lfr(p, spec, "paper"), spec, -3000.0)
+    A, B, C, D, blk, names, nw, nz, dt, atoms = _lft_matrices(cl)
+    ws = [8442.273986536587, 8953.981369692336, 11811.896590566896, 15616.524751503792, 24315.372274963673,
+          28549.130745281323, 49127.25415811206, 67634.7943947767, 94269.92992699813, 113320.32831819021,
+          145230.3684925332, 213575.25260870054, 283772.8781066964, 344529.9519631226]
+    Ms = LFTData(A, B[:, :nw], C[:nz], D[:nz, :nw]).responses(ws)
+
+    def uncertified(res):
+        return [k for k in range(len(Ms))
+                if not check_upper_bound(Ms[k], blk, res.upper[k] * (1 + 1e-9) + 1e-14,
+                                         type(res.scalings)(res.scalings.D_l[k], res.scalings.D_r[k],
+                                                            res.scalings.G[k]))[0]]
+
+    def run():
+        return mussv(Ms, blk, lower=False, engine="cpp", target=0.7286491263083564)
+
+    checked = uncertified(run())
+    with monkeypatch.context() as m:  # (the check is what catches them: without it they are returned)
+        m.setattr(upper_mod, "_positive_definite", lambda *Ds: True)
+        unchecked = run()
+    not_pd = [k for k in range(len(Ms)) if np.linalg.eigvalsh(unchecked.scalings.D_l[k])[0] <= 0]
+    caught = [k for k in not_pd if k not in checked]
+    assert caught, (not_pd, checked)
+    assert len(checked) <= 1  # (the Osborne-frame case of the docstring)

@@ -55,14 +55,15 @@ def _lft_matrices(sys):
 
 
 def _freq_resp(A, B, C, D, omega, dt):
-    """(N, p, m) response C (sI - A)^-1 B + D at s = jw (or z = e^{jw dt})."""
+    """(N, p, m) response C (sI - A)^-1 B + D at s = jw (or z = e^{jw dt}), all frequencies in one
+    stacked solve."""
     omega = np.asarray(omega, float)
     s = np.exp(1j * omega * dt) if dt else 1j * omega
-    n = A.shape[0]
-    out = np.empty((len(omega), D.shape[0], D.shape[1]), complex)
-    for k, sk in enumerate(s):
-        out[k] = D if n == 0 else C @ np.linalg.solve(sk * np.eye(n) - A, B) + D
-    return out
+    D = np.asarray(D)
+    if A.shape[0] == 0:
+        return np.repeat(D[None].astype(complex), len(omega), axis=0)
+    X = np.linalg.solve(s[:, None, None] * np.eye(A.shape[0]) - A, np.broadcast_to(B, (len(s),) + B.shape))
+    return C @ X + D
 
 
 def _grid(A, dt, n=60):

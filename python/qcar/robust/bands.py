@@ -13,7 +13,7 @@ from itertools import product
 import numpy as np
 
 from ..progress import hook
-from .analysis import _grid
+from .analysis import _freq_resp, _grid
 from .uncertain import (UComplex, ULTIDyn, UncertainError, UncertainSystem, UReal, as_uncertain,
                         sample_values)
 
@@ -81,16 +81,12 @@ def _response(plain, omega, dt):
     """(ny, nu, len(omega)) response of an evaluated instance (ndarray, StateSpace or a
     complex-valued certain UncertainSystem), all frequencies in one batched solve."""
     if isinstance(plain, np.ndarray):
-        A, D = np.zeros((0, 0)), np.atleast_2d(plain)
+        A, B, C, D = np.zeros((0, 0)), None, None, np.atleast_2d(plain)  # (a static gain: D only)
     elif isinstance(plain, UncertainSystem):  # without uncertainty: complex values (a ucomplex)
         A, _, B, _, C, _, _, _, D = plain.parts()
     else:
         A, B, C, D = (np.asarray(m) for m in (plain.A, plain.B, plain.C, plain.D))
-    if A.shape[0] == 0:
-        return np.repeat(D[:, :, None], len(omega), axis=2).astype(complex)
-    s = np.exp(1j * omega * dt) if dt else 1j * omega
-    X = np.linalg.solve(s[:, None, None] * np.eye(A.shape[0]) - A, np.broadcast_to(B, (len(s),) + B.shape))
-    return np.moveaxis(C @ X + D, 0, -1)
+    return np.moveaxis(_freq_resp(A, B, C, D, omega, dt), 0, -1)
 
 
 def _phase(resp, nom):

@@ -67,10 +67,13 @@ def mu_sweep(sys, blk, omega=None, *, refine_rounds=10, n_peaks=3, lower="peaks"
     peak is as tight as a full run at every point while far-below-peak points stay cheap
     (None: full iterations everywhere).
     prescreen: with screening (and lower not True), bound every frequency first by its balanced
-    frame alone (maxiter 0: ~1/5 of the screening's cost), and screen only the frequencies whose
-    bound is above the best full one (before there is one, the largest first), as the full
-    optimisation does with screened ones: the points fully optimised, hence the peak, are the
-    same; points far below the peak keep the looser (valid) frame bound and its scalings."""
+    frame alone (maxiter 0: ~1/5 of the screening's cost), then with _QUICK_MAXITER iterations,
+    then the screening's, then the full count: a frequency climbs one step only while its bound
+    is above the best full one (before there is one, the four largest), as the full optimisation
+    does with screened ones, so every frequency that could hold the peak is fully optimised;
+    points far below the peak keep a looser (valid) bound and its scalings.  (The same peak in
+    practice, not by construction: the refinement inserts points around the local maxima of
+    the curve, which now mixes the steps' bounds, so its grid can differ by a few points.)"""
     # sys can be a python-control system only if python-control is imported (robstab passes a
     # callable: importing it here would cost ~1 s for nothing)
     ct = _sys.modules.get("control")

@@ -517,12 +517,15 @@ def check_upper_bound(M, blk, beta, scalings, rtol=1e-8):
     return _certified(M, st, beta / c, Dl, Dr, G / c, rtol, with_lmax=True)
 
 
-def _certified(M, st, beta, Dl, Dr, G, rtol=1e-8, with_lmax=False, structure=True):
-    """check_upper_bound on parsed input: ok (and lambda_max).  structure=False: D and G are known
-    to have the structure (built from the optimiser's block-diagonal T and Ghat, _scalings_from),
-    only the inequality is checked."""
+def _certified(M, st, beta, Dl, Dr, G, rtol=1e-8, with_lmax=False, pattern=True):
+    """check_upper_bound on parsed input: ok (and lambda_max).  pattern=False: the block pattern
+    is known to hold exactly (scalings built by _scalings_from from block-diagonal T and Ghat:
+    exact zeros, identical blocks, Hermitian by symmetrisation), so only positive definiteness is
+    checked with the inequality: T^H T of an ill-conditioned T need not be positive definite in
+    floating point (paper LFR, 40 %/20 %: eigenvalues -1e-3 .. 5e14), and such scalings certify
+    nothing (the interval proof then found no intervals around them and did not converge)."""
     scale = max(np.abs(Dl).max(), np.abs(Dr).max(), 1e-300)
-    ok = not structure or _structure_ok(st, Dl, Dr, G, 1e-9 * scale)
+    ok = _structure_ok(st, Dl, Dr, G, 1e-9 * scale) if pattern else _positive_definite(Dl, Dr)
     L = M.conj().T @ Dl @ M - beta**2 * Dr + 1j * (G @ M - M.conj().T @ G.conj().T)
     L = 0.5 * (L + L.conj().T)
     lmax = np.linalg.eigvalsh(L)[-1]
@@ -552,7 +555,11 @@ def _structure_ok(st, Dl, Dr, G, tol):
                 return False
     if not (_close(Dl, Dl.conj().T, tol) and _close(Dr, Dr.conj().T, tol)):
         return False
-    return np.linalg.eigvalsh(0.5 * (Dl + Dl.conj().T))[0] > 0 and np.linalg.eigvalsh(0.5 * (Dr + Dr.conj().T))[0] > 0
+    return _positive_definite(Dl, Dr)
+
+
+def _positive_definite(*Ds):
+    return all(np.linalg.eigvalsh(0.5 * (D + D.conj().T))[0] > 0 for D in Ds)
 
 
 def _close(a, b, tol):
@@ -582,16 +589,23 @@ def _upper_in_frame(M, Mp, st, logd, x_prev, maxiter, target, full=True, engine=
     on M itself; if a rotated frame's fails, the bound is recomputed in Osborne's frame.
     frame: a neighbour's T0^-1 to start the frame from (block_frame's start).
     osborne_first: where the C++ engine solves the D-G LMI (_upper_lmi), try Osborne's frame
-    first and keep it if the LMI converges there: its optimum does not depend on the frame, so
-    the rotation (and its rounding margin) buys nothing; the rotated frame is for the BFGS
-    fallback.  (Not for lower bounds: their search needs the rotated frame, _lower_in_frame.)
+    first and keep it if the LMI converges there and its scalings check out on M: the LMI's
+    optimum does not depend on the frame, so the rotation (and its rounding margin) buys
+    nothing; the rotated frame is for the BFGS fallback.  (Not for lower bounds: their search
+    needs the rotated frame, _lower_in_frame.)
     Returns (upper, beta, s, x, problem, T0^-1, (D_l, D_r, G)) with upper >= beta * s."""
     osb = None
     if osborne_first and full and engine == "cpp" and _lmi_applies(st, maxiter):
         osb = _upper_in_frame(M, Mp, st, logd, x_prev, maxiter, target, full=False, engine=engine)
         if osb[4].lmi_done:
-            return osb
+            # (checked on M as a rotated frame's are: the LMI's optimal D is ill-conditioned;
+            # one that does not check out is dropped: then as without osborne_first)
+            if _certified(M, st, osb[0] * (1 + 1e-6), *osb[6], pattern=False):
+                return osb
+            osb = None
     T0, T0i, Mb, err, s = block_frame(Mp, st, logd, full=full, engine=engine, start=frame)
+    if err == 0 and osb is not None:
+        return osb  # (no rotation: Osborne's frame again, already optimised)
     Mn = Mb / s
     tn = None if target is None else target / s
     beta, x, prob = _upper_one(Mn, st, None, maxiter, target=tn, engine=engine)
@@ -603,7 +617,7 @@ def _upper_in_frame(M, Mp, st, logd, x_prev, maxiter, target, full=True, engine=
     G = G * s  # undo the normalisation: the LMI in M has G scaled by ||M||
     upper = _rounding_safe(prob, x, beta, err / s) * s
     if err > 0:
-        ok = _certified(M, st, upper * (1 + 1e-6), Dl, Dr, G, structure=False)  # (the frame's rounding)
+        ok = _certified(M, st, upper * (1 + 1e-6), Dl, Dr, G, pattern=False)
         if not ok or upper > beta * s * (1 + _RERUN_RTOL[engine]) or osb is not None:
             osb = osb or _upper_in_frame(M, Mp, st, logd, x_prev, maxiter, target, full=False, engine=engine)
             if not ok or osb[0] < upper:
