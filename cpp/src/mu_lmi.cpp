@@ -345,7 +345,9 @@ LmiResult minimise_upper_lmi(const CMat& M, const std::vector<Block>& blocks, co
   double lam = c.generalised_lambda();
   if (!(lam > 0) || !std::isfinite(lam)) return res;
   Vec best_y = y;
-  double best = lam, t = lam * 1.01;
+  double best = lam, t = lam * 1.01, t_prev = 0.0;
+  Vec y_prev = y;
+  bool have_prev = false;
   int newton = 0;
   while (newton < o.max_newton) {
     double f = c.barrier(y, t);
@@ -392,7 +394,24 @@ LmiResult minimise_upper_lmi(const CMat& M, const std::vector<Block>& blocks, co
       break;
     }
     if (!(lam < t)) break;  // (not inside: a numerical failure; keep the best so far)
-    t = lam + o.theta * (t - lam);
+    const double t_next = lam + o.theta * (t - lam);
+    // predictor: the next centre extrapolated along the central path from the last two, kept
+    // only where the barrier at t_next is lower there than at this centre
+    if (have_prev) {
+      const Vec yp = y + (y - y_prev) * ((t_next - t) / (t - t_prev));
+      const double fp = c.barrier(yp, t_next);
+      if (std::isfinite(fp) && fp < c.barrier(y, t_next)) {
+        y_prev = y;
+        y = yp;
+      } else {
+        y_prev = y;
+      }
+    } else {
+      y_prev = y;
+    }
+    have_prev = true;
+    t_prev = t;
+    t = t_next;
   }
   c.build(best_y);
   res.x = to_parameters(c.D(), c.G(), blocks);

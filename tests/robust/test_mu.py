@@ -310,7 +310,9 @@ def test_frame_never_trades_validity_for_tightness():
     T[:3, :3] = np.linalg.qr(crandn(rng, 3, 3))[0] @ np.diag([10**-3.5, 1, 10**3.5]) @ np.linalg.qr(crandn(rng, 3, 3))[0]
     A = T @ M @ np.linalg.inv(T)
     exact = mussv(M, blk)
-    assert exact.upper == pytest.approx(exact.lower, rel=1e-6)  # mu(M) = mu(A) is known here
+    # mu(M) = mu(A) is known here: the bounds meet, to the D-G LMI's stopping accuracy (1e-4 in
+    # lambda = mu^2, upper.py's _LMI_RTOL; 1.0e-6 measured, 5.7e-7 before the solver's predictor step)
+    assert exact.upper == pytest.approx(exact.lower, rel=5e-5)
     hard = mussv(A, blk)
     assert hard.upper >= exact.lower * (1 - 1e-6)
     assert_valid(A, blk, hard)

@@ -87,8 +87,9 @@ def test_upper_bounds_alone_skip_the_frame_rotation_where_the_lmi_converges(rig,
 def test_the_lmi_bound_is_cvxpys_optimum(rig):
     """cvxpy's bisection (rtol 1e-3) on the same D-G LMI, solved on the balanced frame (cvxpy fails
     on the unbalanced matrices): up to 300 rad/s the two optima agree within cvxpy's tolerance.
-    At 956 rad/s (a bound 1/400 of the peak's) the solver does not converge in its Newton budget
-    and BFGS gives the bound: 3.6 % above the optimum there (the pure-Python engine's: 19 %)."""
+    At 956 rad/s (a bound 1/100 of the peak's) cvxpy (Clarabel) is not accurate: it reports
+    0.01114 (0.01121 at rtol 1e-3), while our bound, 0.0110939, is certified and equals the verified
+    lower bound (a destabilising Delta) to 1e-5, so it is mu itself and the LMI's optimum."""
     pytest.importorskip("cvxpy")
     from qcar.robust import lmi_upper_bound
 
@@ -98,13 +99,15 @@ def test_the_lmi_bound_is_cvxpys_optimum(rig):
     logd = upper_mod.osborne(Mp, st)
     for k, (M, Mfull, x) in enumerate(zip(Mp, Ms[:7:2], logd)):
         Mb = upper_mod.block_frame(M, st, x)[2]
-        lmi = lmi_upper_bound(Mb, blk, rtol=1e-3)[0]
-        ours = mussv(Mfull, blk, lower=False, engine="cpp").upper
-        assert ours >= lmi * (1 - 2e-3)  # nothing is below the optimum (beyond cvxpy's tolerance)
+        ours = mussv(Mfull, blk, lower=False, engine="cpp")  # (Osborne's frame first)
+        lower = mussv(Mfull, blk, engine="cpp").lower  # (a verified destabilising Delta's)
+        assert certified(Mfull, blk, ours) and lower <= ours.upper
         if k < 3:
-            assert ours <= lmi * (1 + 1e-3)
+            lmi = lmi_upper_bound(Mb, blk, rtol=1e-3)[0]
+            assert lmi * (1 - 2e-3) <= ours.upper <= lmi * (1 + 1e-3)  # (within cvxpy's tolerance)
         else:
-            assert ours <= mussv(Mfull, blk, lower=False, engine="python").upper * (1 + 1e-3)
+            assert ours.upper <= lower * (1 + 1e-4)  # (mu itself: nothing can be below it)
+            assert ours.upper <= mussv(Mfull, blk, lower=False, engine="python").upper * (1 + 1e-3)
 
 
 @pytest.mark.parametrize("lower", [True, False])
