@@ -176,7 +176,7 @@ def run(args) -> int:
     # A plot shows the upper bound everywhere, so it must be the fully optimised one everywhere
     # (not the cheap screening bound the verdict does not need away from the peak); --json reports
     # the screened bound at every frequency; the printed verdict needs the peak only, so frequencies
-    # below it keep their balanced-frame bound (mu_sweep's prescreen: the same peak bounds).
+    # below it keep a cheaper, looser bound (mu_sweep's prescreen ladder: the same peak bounds).
     sweep_kw = dict(screen_maxiter=None) if args.plot else {} if args.json else dict(prescreen=True)
     from qcar import uncertainty as U
 

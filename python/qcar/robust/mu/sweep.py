@@ -126,7 +126,7 @@ def mu_sweep(sys, blk, omega=None, *, refine_rounds=10, n_peaks=3, lower="peaks"
 
     def polish():
         # Climb the ladder, largest bound first, until no bound below the top level exceeds the
-        # best top-level one (the peak is then the same as with full iterations everywhere).  The
+        # best top-level one (every frequency that could hold the peak is then fully optimised).  The
         # four largest are taken to the top together; below it, every frequency of the lowest level
         # among them that is above the best top-level bound climbs one step (one batch: its
         # neighbours' frames warm-start each other), or only those four before there is one.
@@ -184,9 +184,9 @@ def mu_sweep(sys, blk, omega=None, *, refine_rounds=10, n_peaks=3, lower="peaks"
                        lower_truncated=truncated[0])
 
 
-# prescreen's step between the balanced frame (0 iterations) and the screening: 5 iterations per
-# stage already bring the paper LFR's 21x21 bound within ~1 % of the screened one away from the
-# peak, at ~1/3 of the screening's cost, so few frequencies still need the 40 iterations
+# prescreen's step between the balanced frame (0 iterations) and the screening: on the paper LFR's
+# 21x21, 5 iterations per stage (3.7 ms a frequency, against 22 ms for the screening's 40) leave 29
+# of the 232 frequencies they are run on above the best full bound; 2, 3 or 10 were no faster
 _QUICK_MAXITER = 5
 
 

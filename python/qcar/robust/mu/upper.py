@@ -229,10 +229,7 @@ class _Upper:
         self.M, self.st, self.S = Mp, st, st.size
         self.stop_below = 0.0  # stop early once lambda_max is below this (a target reached)
         self.lmi_done = False  # the C++ LMI solver converged (or reached stop_below) on it
-        layout = getattr(st, "_upper_layout", None)  # (index maps: once per structure)
-        if layout is None:
-            layout = st._upper_layout = self._layout(st)
-        self.full_t, self.rep, self.gblk, self.n, self.blocks = layout
+        self.full_t, self.rep, self.gblk, self.n, self.blocks = _layout_of(st)
 
     @staticmethod
     def _layout(st):
@@ -357,6 +354,14 @@ class _Upper:
         return f, g
 
 
+def _layout_of(st):
+    """_Upper._layout(st), computed once per structure (its index maps and parameter count)."""
+    layout = getattr(st, "_upper_layout", None)
+    if layout is None:
+        layout = st._upper_layout = _Upper._layout(st)
+    return layout
+
+
 class _NonPositive(Exception):
     """lambda_max below the stop level (0, or target^2): raised to stop the optimiser."""
 
@@ -459,10 +464,9 @@ _LMI_RTOL = 1e-4  # relative accuracy of the LMI's lambda (the bound's square)
 
 def _lmi_applies(st, maxiter):
     """Whether the C++ engine solves the D-G LMI for this structure and iteration count."""
-    n = getattr(st, "_upper_layout", None)
-    n = _Upper._layout(st)[3] if n is None else n[3]
     core = _core()
-    return n <= _LMI_MAX and maxiter >= _LMI_MIN_MAXITER and core is not None and hasattr(core, "mu_upper_lmi")
+    return (_layout_of(st)[3] <= _LMI_MAX and maxiter >= _LMI_MIN_MAXITER and core is not None
+            and hasattr(core, "mu_upper_lmi"))
 
 
 def _upper_lmi(prob, maxiter):
