@@ -21,6 +21,13 @@ std::vector<Block> to_blocks(const std::vector<std::tuple<int, int, int>>& spec)
   }
   return out;
 }
+
+// f() with the GIL released (the optimisers touch no Python object: other threads run meanwhile)
+template <class F>
+auto without_gil(F f) {
+  py::gil_scoped_release release;
+  return f();
+}
 }  // namespace
 
 void register_mu(py::module_& m) {
@@ -34,11 +41,7 @@ void register_mu(py::module_& m) {
         o.stop_below = stop_below;
         o.dense_max = dense_max;
         const auto b = to_blocks(blocks);
-        UpperResult r;
-        {
-          py::gil_scoped_release release;
-          r = minimise_upper(M, b, x0, o);
-        }
+        const UpperResult r = without_gil([&] { return minimise_upper(M, b, x0, o); });
         return py::make_tuple(r.value, r.x, r.evaluations, r.stopped);
       },
       py::arg("M"), py::arg("blocks"), py::arg("x0"), py::arg("maxiter") = UpperOptions{}.maxiter,
@@ -58,11 +61,7 @@ void register_mu(py::module_& m) {
         o.rtol = rtol;
         o.stop_below = stop_below;
         const auto b = to_blocks(blocks);
-        LmiResult r;
-        {
-          py::gil_scoped_release release;
-          r = minimise_upper_lmi(M, b, x0, o);
-        }
+        const LmiResult r = without_gil([&] { return minimise_upper_lmi(M, b, x0, o); });
         return py::make_tuple(r.value, r.x, r.newton, r.converged, r.stopped);
       },
       py::arg("M"), py::arg("blocks"), py::arg("x0"), py::arg("max_newton") = LmiOptions{}.max_newton,
