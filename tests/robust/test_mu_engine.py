@@ -89,7 +89,7 @@ def test_analytic_cases():
     assert exact * (1 - 1e-9) <= res.upper <= exact * (1 + 2e-3)
 
 
-def test_a_wrong_optimiser_result_cannot_make_the_bound_unsound(monkeypatch):
+def test_a_wrong_optimiser_result_cannot_make_the_bound_unsound(broken_core):
     """The bound is numpy's lambda_max at whatever scalings the C++ code returns: garbage
     parameters give a looser bound, still certified and still above the verified lower bound."""
     blk = [[-2, 0], [1, 1], [2, 0]]
@@ -97,15 +97,10 @@ def test_a_wrong_optimiser_result_cannot_make_the_bound_unsound(monkeypatch):
     truth = mussv(M, blk, engine="python")
     rng = np.random.default_rng(0)
 
-    class Broken:
-        def __getattr__(self, name):
-            return getattr(_core, name)
+    def mu_upper_minimise(Mn, blocks, x0, *args):
+        return -1.0, 5 * rng.standard_normal(len(x0)), 0, True  # a "bound" of 0 and random scalings
 
-        @staticmethod
-        def mu_upper_minimise(Mn, blocks, x0, *args):
-            return -1.0, 5 * rng.standard_normal(len(x0)), 0, True  # a "bound" of 0 and random scalings
-
-    monkeypatch.setattr(upper_mod, "_core", lambda: Broken())
+    broken_core("mu_upper_minimise", mu_upper_minimise)
     res = mussv(M, blk, engine="cpp")
     assert certified(M, blk, res)
     assert res.upper >= truth.lower * (1 - 1e-9)

@@ -111,7 +111,7 @@ def test_the_lmi_bound_is_cvxpys_optimum(rig):
 
 
 @pytest.mark.parametrize("lower", [True, False])
-def test_a_wrong_lmi_result_cannot_make_the_bound_unsound(rig, monkeypatch, lower):
+def test_a_wrong_lmi_result_cannot_make_the_bound_unsound(rig, broken_core, lower):
     """The bound is numpy's lambda_max at whatever the LMI solver returns, even when it claims
     convergence: garbage parameters give a looser bound, still certified (in the rotated frame,
     and in Osborne's frame, where an upper bound alone accepts a converged LMI at once)."""
@@ -119,15 +119,10 @@ def test_a_wrong_lmi_result_cannot_make_the_bound_unsound(rig, monkeypatch, lowe
     truth = [mussv(M, blk, engine="python") for M in Ms[::3]]
     rng = np.random.default_rng(1)
 
-    class Broken:
-        def __getattr__(self, name):
-            return getattr(_core, name)
+    def mu_upper_lmi(Mn, blocks, x0, *args):
+        return -1.0, x0 + 0.05 * rng.standard_normal(len(x0)), 1, True, False  # "converged", at 0
 
-        @staticmethod
-        def mu_upper_lmi(Mn, blocks, x0, *args):
-            return -1.0, x0 + 0.05 * rng.standard_normal(len(x0)), 1, True, False  # "converged", at 0
-
-    monkeypatch.setattr(upper_mod, "_core", lambda: Broken())
+    broken_core("mu_upper_lmi", mu_upper_lmi)
     looser = 0
     for M, t in zip(Ms[::3], truth):
         res = mussv(M, blk, engine="cpp", lower=lower)
