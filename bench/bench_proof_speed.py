@@ -57,13 +57,10 @@ def _child(kind, tree):
 
         sys.argv = ["qcar", *sys.argv[sys.argv.index("--") + 1 :]]
         sys.exit(main())
-    import control as ct
+    from qcar.robust import wcgain
+    from wcgain_system import two_sections
 
-    from qcar.robust import feedback, ureal, wcgain
-
-    integ = ct.tf(1, [1, 0])
-    c1, k1, k2 = ureal("c1", 0.4, percent=30), ureal("k1", 1.0, percent=20), ureal("k2", 4.0, percent=20)
-    G = feedback(integ * feedback(integ, c1), k1) * feedback(integ * feedback(integ, 0.3), k2)
+    G = two_sections()
     out = {}
     for proof in (False, True):
         t = time.perf_counter()
