@@ -9,6 +9,6 @@ mkdir -p out
 test -f out/lab.key || $Q keygen --out out/lab
 $Q certify --controller velocity:-5000 --mass 45:125 --param-unc 0.4 --input-unc 0.2 --key out/lab.key --out out/cert_R5000.json
 rm -rf out/mc_R5000
-$Q campaign run rig/campaigns/velocity_5000.toml --certificate out/cert_R5000.json --out out/mc_R5000
-$Q campaign report out/mc_R5000
+$Q campaign run rig/campaigns/velocity_5000.toml --certificate out/cert_R5000.json --trust out/lab.pub --out out/mc_R5000
+$Q campaign report out/mc_R5000 --trust out/lab.pub
 $Q campaign map --mass 45:125:10 --mu-ranges 45:65,65:85,85:105,105:125 --out docs/figures/stability_map.png

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 import qcar
-from qcar import campaign, certificate
+from qcar import campaign
 from qcar import uncertainty as U
 from qcar.campaign.stability import nonlinear_limit
 from qcar.cli import main
@@ -126,63 +126,44 @@ def _wait_for(cond, proc, timeout=120.0):
         time.sleep(0.02)
 
 
-def _certificate(path, controller, m_range, param_unc, mu=0.9):
-    """A signed certificate with the given claims, in qcar certify's format (the verdict test checks
-    the set membership and counting, not the μ analysis: its proof, one interval, is well-formed but
-    proves nothing -- the campaign reads the claims, the gate checks proofs)."""
-    import numpy as np
-    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
-
-    from qcar.robust.mu.intervals import Coverage, Interval
-
-    one = Interval(np.inf, 1.0, mu, np.eye(1), np.eye(1), np.zeros((1, 1)))
-
-    R = float(controller.split(":")[1])
-    claims = {"tool": "test", "created": "2026-12-15T00:00:00+00:00",
-              "rig": {"source": "built-in test rig", "params_sha256": certificate.rig_digest(P)},
-              "controller": {"kind": "velocity", "gain": R, "spec": controller},
-              "loop": {"Ts": 1e-3, **certificate.LOOP_DELAY},
-              "uncertainty": {"mass_range": [float(m) for m in m_range], "param_unc": param_unc, "input_unc": 0.05,
-                              "lfr": "reduced", "order": 2},
-              "analysis": {"freqs": 20, "omega_range": list(certificate.OMEGA_RANGE)},
-              "safety": certificate.RunConditions(P, None, m_range[0]).safety(),
-              "result": {"mu_upper_peak": mu, "mu_lower_peak": mu, "critical_frequency": 36.0,
-                         "robustly_stable": mu < 1},
-              "proof": certificate.proof_claims(Coverage(upper=mu, intervals=[one])) if mu < 1 else None}
-    certificate.save(certificate.sign(claims, Ed25519PrivateKey.generate()), path)
-
-
-def test_report_counts_the_certified_set(cluster_run, tmp_path, capsys):
+def test_report_counts_the_certified_set(cluster_run, certs, lab, capsys):
+    """The light certificate (velocity:-5000, 45..85 kg, strut +-40 %: real, signed, its proof
+    re-checked) covers part of the campaign's cases; the verdict counts exactly those."""
     camp, out, _, _ = cluster_run
-    cert = tmp_path / "cert.json"
-    _certificate(cert, "velocity:-5000.0", (45.0, 85.0), 0.4)
+    cert = str(certs["light"])
     rows = campaign.read_results(out).to_pylist()
     inside = [r for r in rows if r["controller"] == "velocity:-5000" and 45 <= r["m_C"] <= 85
               and abs(r["c_C0"] / 32200 - 1) <= 0.4 + 1e-12 and abs(r["d_C0"] / 1050 - 1) <= 0.4 + 1e-12]
     assert 0 < len(inside) < len(rows) / 2
-    assert main(["campaign", "report", str(out), "--certificate", str(cert), "--json"]) == 0
+    trust = ["--trust", str(lab / "lab.pub")]
+    assert main(["campaign", "report", str(out), "--certificate", cert, *trust, "--json"]) == 0
     v = json.loads(capsys.readouterr().out)
     assert v["inside"] == {"cases": len(inside), "stable": sum(r["stable"] for r in inside)}
     assert v["outside"]["cases"] == len(rows) - len(inside)
-    assert main(["campaign", "report", str(out), "--certificate", str(cert)]) == 0
+    assert v["certificate"]["mass_range"] == [45.0, 85.0] and v["certificate"]["param_unc"] == 0.4
+    assert main(["campaign", "report", str(out), "--certificate", cert, *trust]) == 0
     text = capsys.readouterr().out
     assert f"verdict: {len(inside)} of {len(inside)} cases stable inside the certified set" in text
+    assert "signature and proof verified" in text
 
 
-def test_report_lists_every_unstable_case_of_a_false_certificate(tmp_path, capsys):
-    """R = -9000 over 45..125 kg, certified falsely: the nonlinear rig is unstable at 45 kg
-    (the stability map's limit there is about -7300), and the report names those cases."""
+def test_report_lists_every_run_of_a_friction_free_certificate_that_ends_in_a_limit_cycle(tmp_path, certs, lab,
+                                                                                           capsys):
+    """velocity:-14000 over 124..125 kg is proved robustly stable on the friction-free model (a real
+    certificate, --friction off); on the nonlinear rig the strut's stick-slip friction puts both
+    corners into a sustained limit cycle after a 5 cm bump, and the report names those cases."""
     toml = tmp_path / "c.toml"
-    cert = tmp_path / "cert.json"
-    _certificate(cert, "velocity:-9000", (45.0, 125.0), 0.0)
-    toml.write_text('certificate = "cert.json"\n[struts]\nsamples = 0\n[roads]\nspecs = ["bump:0.05:0.5"]\n'
+    toml.write_text(f'certificate = "{certs["heavy"]}"\n[struts]\nsamples = 0\n[roads]\nspecs = ["bump:0.05:0.5"]\n'
                     '[run]\nduration = 2.0\n')
-    assert main(["campaign", "run", str(toml), "--out", str(tmp_path / "res"), "--quiet"]) == 0
+    trust = ["--trust", str(lab / "lab.pub")]
+    assert main(["campaign", "run", str(toml), "--out", str(tmp_path / "res"), *trust, "--quiet"]) == 0
     capsys.readouterr()
-    assert main(["campaign", "report", str(tmp_path / "res")]) == 0
+    assert main(["campaign", "report", str(tmp_path / "res"), *trust]) == 0
     text = capsys.readouterr().out
-    assert "verdict: 1 of 2 cases stable inside the certified set" in text  # corners: 45 kg and 125 kg
-    assert "UNSTABLE case 0: velocity:-9000, m_C = 45.00 kg, c_C0 = 32200 N/m, d_C0 = 1050 N s/m" in text
+    assert "verdict: 0 of 2 cases stable inside the certified set" in text  # corners: 124 kg and 125 kg
+    unstable = [line for line in text.splitlines() if line.startswith("  UNSTABLE case")]
+    assert len(unstable) == 2 and all("limit cycle: " in line for line in unstable), text
+    assert unstable[0].startswith("  UNSTABLE case 0: velocity:-14000, m_C = 124.00 kg, c_C0 = 32200 N/m")
 
 
 def test_nonlinear_limit_brackets_the_rig_by_direct_simulation():
@@ -239,21 +220,22 @@ def test_bad_campaign_is_one_line_exit_2_nothing_written(tmp_path, capsys, over,
     assert not (tmp_path / "res").exists()
 
 
-def test_certificate_fixes_the_uncertainty_and_resume_checks_the_campaign(tmp_path, capsys):
-    cert = tmp_path / "cert.json"
-    _certificate(cert, "velocity:-5000", (65.0, 105.0), 0.25)
-    (tmp_path / "a.toml").write_text('certificate = "cert.json"\n[struts]\nparam_unc = 0.4\n')
-    assert main(["campaign", "run", str(tmp_path / "a.toml"), "--out", str(tmp_path / "r")]) == 2
+def test_certificate_fixes_the_uncertainty_and_resume_checks_the_campaign(tmp_path, certs, lab, capsys):
+    cert = certs["light"]
+    trust = ["--trust", str(lab / "lab.pub")]
+    (tmp_path / "a.toml").write_text(f'certificate = "{cert}"\n[struts]\nparam_unc = 0.4\n')
+    assert main(["campaign", "run", str(tmp_path / "a.toml"), "--out", str(tmp_path / "r"), *trust]) == 2
     assert "param_unc: given by the certificate" in capsys.readouterr().err
-    camp = campaign.load(_write(tmp_path / "b.toml", 'certificate = "cert.json"\n[struts]\nsamples = 2\n'))
-    assert (camp.controllers, camp.mass_range, camp.param_unc) == (("velocity:-5000",), (65.0, 105.0), 0.25)
-    other = campaign.load(_write(tmp_path / "c.toml", "[struts]\nsamples = 2\n"), certificate=cert)
+    keys = [lab / "lab.pub"]
+    camp = campaign.load(_write(tmp_path / "b.toml", f'certificate = "{cert}"\n[struts]\nsamples = 2\n'), trust=keys)
+    assert (camp.controllers, camp.mass_range, camp.param_unc) == (("velocity:-5000",), (45.0, 85.0), 0.4)
+    other = campaign.load(_write(tmp_path / "c.toml", "[struts]\nsamples = 2\n"), certificate=cert, trust=keys)
     assert dataclasses.replace(other, name=camp.name) == camp  # --certificate: as if the file named it
     ms = [c.m_C for c in campaign.chunks(camp)]
-    assert len(ms) == 10 and min(ms) == 65.0 and max(ms) == 105.0
-    assert main(["campaign", "run", str(tmp_path / "b.toml"), "--out", str(tmp_path / "r"), "--quiet"]) == 0
-    _write(tmp_path / "b.toml", 'certificate = "cert.json"\n[struts]\nsamples = 3\n')
-    assert main(["campaign", "run", str(tmp_path / "b.toml"), "--out", str(tmp_path / "r"), "--resume"]) == 2
+    assert len(ms) == 10 and min(ms) == 45.0 and max(ms) == 85.0
+    assert main(["campaign", "run", str(tmp_path / "b.toml"), "--out", str(tmp_path / "r"), *trust, "--quiet"]) == 0
+    _write(tmp_path / "b.toml", f'certificate = "{cert}"\n[struts]\nsamples = 3\n')
+    assert main(["campaign", "run", str(tmp_path / "b.toml"), "--out", str(tmp_path / "r"), *trust, "--resume"]) == 2
     assert "holds results of a different campaign" in capsys.readouterr().err
 
 

@@ -3,7 +3,8 @@
     spec       the campaign TOML, the certificate it samples, its chunks (usample draws)
     runner     chunks as Dask tasks (one C++ batch call each), Parquet per chunk, resume
     results    the results directory: campaign.json and chunk files with digests, checked on reading
-    verdict    the Monte Carlo verdict against a certificate
+    verdict    the Monte Carlo verdict against a certificate (verified as the gate verifies it)
+    evidence   a finished campaign as a certificate's nonlinear evidence (claims.evidence)
     stability  the stability map: nonlinear limit of R per mass beside the μ boundary
     mu_split   qcar mu --scheduler: mass sub-ranges as Dask tasks
 
@@ -15,7 +16,8 @@ _PUBLIC = {
     "Campaign": "spec", "CampaignError": "spec", "Chunk": "spec", "load": "spec", "from_dict": "spec",
     "chunks": "spec", "build_roads": "spec", "sample_params": "spec", "certificate_facts": "spec",
     "connect": "runner", "run": "runner", "run_chunk": "runner", "read_results": "results",
-    "read_campaign": "results", "CampaignIncomplete": "runner",
+    "read_campaign": "results", "CampaignIncomplete": "runner", "verify_certificate": "spec",
+    "evidence_claims": "evidence",
 }
 __all__ = sorted(_PUBLIC)
 

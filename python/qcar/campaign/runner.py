@@ -25,7 +25,7 @@ import pyarrow.parquet as pq
 
 from qcar.campaign import results
 from qcar.campaign.results import chunk_path, read_campaign, read_results
-from qcar.campaign.spec import Campaign, CampaignError, Chunk, build_roads, chunks, sample_params
+from qcar.campaign.spec import Campaign, CampaignError, Chunk, build_roads, chunks, sample_params, verify_certificate
 from qcar.io.outfiles import atomic_path
 
 __all__ = ["connect", "run", "run_chunk", "read_results", "read_campaign", "chunk_path", "METRICS",
@@ -188,10 +188,13 @@ def _write(out: Path, index: int, table: pa.Table, digest: str) -> None:
 
 
 def run(camp: Campaign, out, scheduler: str = "local", workers: int = 2, resume: bool = False,
-        progress: bool = True, client=None) -> dict:
+        progress: bool = True, client=None, trust=()) -> dict:
     """Runs the chunks not yet on disk (on ``client``, or one from ``connect(scheduler, workers)``);
-    returns counts and the wall time. Raises CampaignIncomplete if it stops before the end."""
+    returns counts and the wall time. Raises CampaignIncomplete if it stops before the end. A
+    campaign of a certificate runs only if the certificate verifies (keys ``trust``) as the gate's."""
     out = Path(out)
+    if camp.certificate:
+        verify_certificate(camp, trust)
     all_chunks = chunks(camp, progress=progress)
     roads = build_roads(camp)
     per = len(camp.controllers) * len(roads)

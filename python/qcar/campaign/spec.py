@@ -18,7 +18,7 @@ from pathlib import Path
 import tomllib
 
 __all__ = ["CampaignError", "Campaign", "Chunk", "load", "from_dict", "chunks", "sample_params",
-           "certificate_facts", "build_roads"]
+           "certificate_facts", "verify_certificate", "certified_controller", "build_roads"]
 
 
 class CampaignError(ValueError):
@@ -96,9 +96,10 @@ def _err(where, text):
     return CampaignError(f"{where}: {text}")
 
 
-def load(path, certificate=None) -> Campaign:
+def load(path, certificate=None, trust=()) -> Campaign:
     """Reads a campaign TOML; relative rig/certificate paths are relative to the file.
-    ``certificate`` (a path) replaces the file's certificate."""
+    ``certificate`` (a path) replaces the file's certificate; it is verified as the gate verifies
+    it, against the keys ``trust`` (public key files) and the rig's RIG.gate.toml lists."""
     from qcar.io.infiles import CAMPAIGN, read_text
 
     path = Path(path)
@@ -112,11 +113,12 @@ def load(path, certificate=None) -> Campaign:
             data[key] = str((path.parent / data[key]).resolve())
     if certificate:
         data["certificate"] = str(Path(certificate).resolve())
-    return from_dict(data, where=str(path), default_name=path.stem)
+    return from_dict(data, where=str(path), default_name=path.stem, trust=trust)
 
 
-def from_dict(data: dict, where: str = "campaign", default_name: str = "campaign") -> Campaign:
-    """The campaign of a parsed TOML document; every bad value is a CampaignError naming its field."""
+def from_dict(data: dict, where: str = "campaign", default_name: str = "campaign", trust=()) -> Campaign:
+    """The campaign of a parsed TOML document; every bad value is a CampaignError naming its field.
+    Its certificate, if any, must pass :func:`verify_certificate` (with the keys ``trust``)."""
     _check_keys(data, where)
     cert = certificate_facts(data["certificate"]) if data.get("certificate") else None
     struts, roads, run = data.get("struts", {}), data.get("roads", {}), data.get("run", {})
@@ -162,6 +164,8 @@ def from_dict(data: dict, where: str = "campaign", default_name: str = "campaign
         kw["solver"] = _value(run["solver"], str, None, None, f"{where}: [run] solver")
     camp = Campaign(**kw)
     _check_runnable(camp, where)
+    if camp.certificate:
+        verify_certificate(camp, trust)
     return camp
 
 
@@ -236,9 +240,51 @@ def _check_runnable(camp: Campaign, where):
                           "(c_C0, d_C0 are linear rates); use param_unc = 0 or linear characteristics")
 
 
+def verify_certificate(camp: Campaign, trust=()) -> dict:
+    """The claims of the campaign's certificate, verified as the HIL gate verifies one (the same
+    code, qcar.certificate.verify): signed by a key the rig trusts (``trust``: public key files,
+    and the trusted_keys of the rig's RIG.gate.toml), about the campaign's rig, one of its
+    controllers exactly and its Ts, in date, and its proof re-checked. Not asked: the rig's minimum
+    uncertainty (a campaign tests the claims of any certified set; it enables no drive).
+    CampaignError (one line) otherwise."""
+    from qcar import certificate
+
+    path = camp.certificate
+    p = camp.params()
+    try:
+        policy = certificate.Policy.for_rig(p, camp.rig, trust)
+        claims = certificate.load(path)["claims"]
+        ctrl = certified_controller(claims["controller"], camp, f"certificate {path}: it certifies")
+        return certificate.verify(path, policy, p, ctrl, camp.Ts, minimum=False)
+    except certificate.CertificateError as e:
+        raise CampaignError(f"certificate {e}" if str(e).startswith(str(path)) else f"certificate {path}: {e}") \
+            from None
+
+
+def certified_controller(cc: dict, camp: Campaign, where: str):
+    """The campaign's controller that the claims ``cc`` (claims.controller) name (velocity: the
+    gain ``==``; a state-space file: the digest of the controller as loaded); CampaignError
+    starting with ``where`` if it runs none."""
+    from qcar.certificate import controller_claims
+    from qcar.plant.controllers import parse_controller_spec
+
+    key = "gain" if cc["kind"] == "velocity" else "sha256"
+    for text in camp.controllers:
+        ctrl = parse_controller_spec(text)
+        try:
+            mine = controller_claims(ctrl)
+        except ValueError:                 # the passive rig: certified by nobody
+            continue
+        if mine["kind"] == cc["kind"] and mine[key] == cc[key]:
+            return ctrl
+    raise CampaignError(f"{where} {cc['spec']!r}, which is none of the campaign's controllers "
+                        f"{list(camp.controllers)}")
+
+
 def certificate_facts(path) -> dict:
     """What a campaign needs from a μ certificate JSON: controller, mass range, uncertainty, verdict.
-    (The certificate's file format is the contract, read through qcar.certificate.load.)"""
+    (The certificate's file format is the contract, read through qcar.certificate.load; its
+    signature and proof are :func:`verify_certificate`'s.)"""
     from qcar import certificate
 
     try:

@@ -1,15 +1,18 @@
 """The Monte Carlo verdict of a campaign against a μ certificate.
 
-A case is inside the certified set when it runs the certificate's controller on the
-certificate's rig, at a mass inside its range and with strut rates inside its uncertainty
+The certificate is verified first, as the HIL gate verifies it (qcar.campaign.spec.verify_certificate:
+signature, proof, rig, controller, Ts, dates). A case is inside the certified set when it runs the
+certificate's controller on the certificate's rig, at a mass inside its range and with strut rates inside its uncertainty
 (|c_C0 / c_bar - 1| <= eta, likewise d_C0). The certificate claims every such case is stable;
 the verdict counts how many are, and lists every one that is not.
 """
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
-from qcar.campaign.spec import Campaign, CampaignError, certificate_facts
+from qcar.campaign.spec import Campaign, certificate_facts, certified_controller, verify_certificate
 
 __all__ = ["verdict", "UNSTABLE_FIELDS"]
 
@@ -19,9 +22,7 @@ _TOL = 1e-9
 
 
 def _inside(cols: dict, cert: dict) -> np.ndarray:
-    from qcar.plant.controllers import parse_controller_spec
-
-    spec = parse_controller_spec(cert["controller"]).spec
+    spec = cert["controller"]
     lo, hi = cert["mass_range"]
     eta = cert["param_unc"]
     m = cols["m_C"]
@@ -31,9 +32,9 @@ def _inside(cols: dict, cert: dict) -> np.ndarray:
     return ok
 
 
-def verdict(table, meta: dict, certificate=None) -> dict:
+def verdict(table, meta: dict, certificate=None, trust=()) -> dict:
     """Counts of the results ``table`` (pyarrow) of the campaign ``meta`` (campaign.json),
-    against ``certificate`` (a path; default the campaign's own)."""
+    against ``certificate`` (a path; default the campaign's own), verified with the keys ``trust``."""
     cols = {k: np.asarray(table[k].to_numpy(zero_copy_only=False)) for k in table.column_names}
     camp = Campaign(**{k: tuple(v) if isinstance(v, list) else v for k, v in meta["campaign"].items()})
     stable = cols["stable"].astype(bool)
@@ -50,8 +51,9 @@ def verdict(table, meta: dict, certificate=None) -> dict:
     path = certificate or camp.certificate
     if not path:
         return out
+    claims = verify_certificate(dataclasses.replace(camp, certificate=str(path)), trust)
     cert = certificate_facts(path)
-    _check_same_rig(cert, camp)
+    cert["controller"] = certified_controller(claims["controller"], camp, f"certificate {path}: it certifies").spec   # as the rows name it
     inside = _inside(cols, cert)
     bad = inside & ~stable
     out["certificate"] = {k: cert[k] for k in ("path", "controller", "mass_range", "param_unc", "input_unc", "lfr",
@@ -60,14 +62,6 @@ def verdict(table, meta: dict, certificate=None) -> dict:
     out["outside"] = {"cases": int((~inside).sum()), "stable": int((~inside & stable).sum())}
     out["unstable_inside"] = [{k: _plain(cols[k][i]) for k in UNSTABLE_FIELDS} for i in np.flatnonzero(bad)]
     return out
-
-
-def _check_same_rig(cert: dict, camp: Campaign) -> None:
-    from qcar.certificate import rig_digest
-
-    if cert["params_sha256"] and cert["params_sha256"] != rig_digest(camp.params()):
-        raise CampaignError(f"{cert['path']}: certifies a different rig than the campaign's "
-                            f"({camp.rig or 'the built-in test rig'}); no case is inside its set")
 
 
 def _plain(v):

@@ -23,7 +23,9 @@ A certificate is evidence, not a ticket. It holds *claims* and an Ed25519 signat
 * ``result``: the μ bounds and the verdict;
 * ``proof``: why the verdict holds between the grid frequencies too (qcar.certificate.proof);
 * ``created`` and (optional) ``valid_until``: ISO 8601 times with a zone; a certificate without
-  ``valid_until`` is bounded by the rig's maximum age only (qcar.certificate.policy).
+  ``valid_until`` is bounded by the rig's maximum age only (qcar.certificate.policy);
+* (optional) ``evidence``: a campaign's verdict of the same controller on the nonlinear rig
+  (qcar.certificate.evidence), signed with the rest.
 """
 from __future__ import annotations
 
@@ -39,7 +41,8 @@ __all__ = ["CertificateError", "FORMAT", "MAX_CERT_BYTES", "MAX_KEY_BYTES", "MAX
            "SAMPLED_DATA_LOOP", "LOOP_MODELS", "OMEGA_RANGE", "PROOF_METHOD", "read_bounded", "rig_digest",
            "canonical", "claims_digest", "as_controller", "controller_digest", "controller_claims", "omega_range",
            "sample_time_mismatch", "design_point_mismatch", "check_time", "check_number", "check_integer",
-           "check_text", "check_mass_range", "check_table", "proof_shapes", "check_schema", "load"]
+           "check_text", "check_mass_range", "check_table", "proof_shapes", "check_schema", "load",
+           "EVIDENCE_METHOD", "GOOD_VERDICTS", "BAD_VERDICTS", "VERDICTS", "check_evidence_schema"]
 
 
 FORMAT = "qcar-mu-certificate/3"
@@ -286,8 +289,8 @@ def check_schema(cert, where: str) -> dict:
     entries = {"tool", "created", "rig", "controller", "loop", "uncertainty", "analysis", "safety",
                "result", "proof"}
     c = cert["claims"]
-    check_table(c, f"{where}: claims", entries | ({"valid_until"} if isinstance(c, dict) and "valid_until" in c
-                                                 else set()))
+    optional = {k for k in ("valid_until", "evidence") if isinstance(c, dict) and k in c}
+    check_table(c, f"{where}: claims", entries | optional)
     check_text(c["tool"], "claims.tool")
     check_time(c["created"], "claims.created")
     if "valid_until" in c:            # (its order with created is the gate's check: policy)
@@ -323,7 +326,73 @@ def check_schema(cert, where: str) -> dict:
         raise CertificateError(f"claims.result.robustly_stable = {res['robustly_stable']!r}: "
                                "must be true or false")
     _check_proof_schema(c["proof"], res["robustly_stable"])
+    if "evidence" in c:
+        check_evidence_schema(c["evidence"])
     return c
+
+
+# ---- claims.evidence: a campaign verdict on the nonlinear rig (qcar.certificate.evidence checks its binding)
+EVIDENCE_METHOD = "qcar.campaign: nonlinear runs of the certified set, the run verdict after a quiet road"
+GOOD_VERDICTS = ("settled", "decaying")
+BAD_VERDICTS = ("limit cycle", "growing", "diverged", "not judged")
+VERDICTS = GOOD_VERDICTS + BAD_VERDICTS
+MAX_ROADS = 256
+MAX_RUNS = 10 ** 9
+_EVIDENCE_KEYS = {"method", "campaign", "rig", "controller", "uncertainty", "sampling", "roads", "max_bump_m",
+                  "run", "runs", "verdicts"}
+_EVIDENCE_RUN = {"duration", "settle", "Ts", "dt", "solver"}
+
+
+def check_evidence_schema(ev) -> dict:
+    """claims.evidence with every type, range and size checked."""
+    ev = check_table(ev, "claims.evidence", _EVIDENCE_KEYS)
+    if ev["method"] != EVIDENCE_METHOD:
+        raise CertificateError(f"claims.evidence.method {ev['method']!r}: this qcar checks {EVIDENCE_METHOD!r}")
+    camp = check_table(ev["campaign"], "claims.evidence.campaign", {"name", "digest", "results_sha256"})
+    for k, n in (("name", 256), ("digest", 64), ("results_sha256", 64)):
+        check_text(camp[k], f"claims.evidence.campaign.{k}", n)
+    check_text(check_table(ev["rig"], "claims.evidence.rig", {"params_sha256"})["params_sha256"],
+               "claims.evidence.rig.params_sha256", 64)
+    ctrl = ev["controller"]
+    if not (isinstance(ctrl, dict) and ctrl.get("kind") in ("velocity", "statespace")):
+        raise CertificateError("claims.evidence.controller: must be a controller's claims (kind velocity or "
+                               "statespace)")
+    check_table(ctrl, "claims.evidence.controller",
+                {"kind", "spec", "gain" if ctrl["kind"] == "velocity" else "sha256"})
+    check_text(ctrl["spec"], "claims.evidence.controller.spec")
+    if ctrl["kind"] == "velocity":
+        check_number(ctrl["gain"], "claims.evidence.controller.gain", -1e7, 1e7)
+    else:
+        check_text(ctrl["sha256"], "claims.evidence.controller.sha256", 64)
+    unc = check_table(ev["uncertainty"], "claims.evidence.uncertainty", {"mass_range", "param_unc", "input_unc", "lfr"})
+    check_mass_range(unc["mass_range"], "claims.evidence.uncertainty.mass_range")
+    check_number(unc["param_unc"], "claims.evidence.uncertainty.param_unc", 0.0, 1.0)
+    check_number(unc["input_unc"], "claims.evidence.uncertainty.input_unc", 0.0, 1.0)
+    check_text(unc["lfr"], "claims.evidence.uncertainty.lfr", 16)
+    smp = check_table(ev["sampling"], "claims.evidence.sampling", {"samples", "corners", "seed"})
+    check_integer(smp["samples"], "claims.evidence.sampling.samples", 0, MAX_RUNS)
+    check_integer(smp["corners"], "claims.evidence.sampling.corners", 0, 1024)
+    check_integer(smp["seed"], "claims.evidence.sampling.seed", 0, 2 ** 63)
+    roads = ev["roads"]
+    if not (isinstance(roads, list) and 1 <= len(roads) <= MAX_ROADS):
+        raise CertificateError(f"claims.evidence.roads: must be a list of 1..{MAX_ROADS} roads")
+    for i, r in enumerate(roads):
+        r = check_table(r, f"claims.evidence.roads[{i}]", {"spec", "seed", "peak_m"})
+        check_text(r["spec"], f"claims.evidence.roads[{i}].spec")
+        if r["seed"] is not None:
+            check_integer(r["seed"], f"claims.evidence.roads[{i}].seed", 0, 2 ** 63)
+        check_number(r["peak_m"], f"claims.evidence.roads[{i}].peak_m", 0.0, 10.0)
+    check_number(ev["max_bump_m"], "claims.evidence.max_bump_m", 0.0, 10.0)
+    run = check_table(ev["run"], "claims.evidence.run", _EVIDENCE_RUN)
+    for k in ("duration", "settle", "Ts", "dt"):
+        check_number(run[k], f"claims.evidence.run.{k}", 0.0, 1e5)
+    check_text(run["solver"], "claims.evidence.run.solver", 32)
+    check_integer(ev["runs"], "claims.evidence.runs", 1, MAX_RUNS)
+    counts = check_table(ev["verdicts"], "claims.evidence.verdicts", set(VERDICTS))
+    for k in VERDICTS:
+        check_integer(counts[k], f"claims.evidence.verdicts[{k!r}]", 0, MAX_RUNS)
+    return ev
+
 
 
 # UncertaintySpec's field -> the claims' entry

@@ -20,6 +20,11 @@ The gate file ``RIG.gate.toml`` next to the rig file::
     mass_range = [45.0, 125.0]          # default: the rig's payload range
     [maximum]
     age_days = 365                      # default 365
+    [require]
+    nonlinear_evidence = false          # default false: true refuses a certificate without
+                                        # claims.evidence (qcar.certificate.evidence)
+    min_runs = 100                      # (with nonlinear_evidence) the evidence's runs at least
+    max_bump_m = 0.05                   # (with nonlinear_evidence) its largest bump at least [m]
 
 A policy that asks less than the defaults (a lower uncertainty, a narrower mass range, a longer
 age) is refused unless the file says ``weaker_than_defaults = true``; then every run warns and
@@ -41,6 +46,7 @@ from .claims import (
     LOOP_MODELS,
     MAX_KEY_BYTES,
     CertificateError,
+    check_integer,
     check_mass_range,
     check_number,
     check_time,
@@ -51,10 +57,11 @@ from .claims import (
     rig_digest,
     sample_time_mismatch,
 )
+from .evidence import evidence_refusals
 from .keys import load_public_keys, verify_signature
 from .proof import verify_proof
 
-__all__ = ["Policy", "check", "refusals", "uncertainty_refusals", "DEFAULT_MIN_PARAM_UNC",
+__all__ = ["Policy", "check", "verify", "refusals", "uncertainty_refusals", "binding_refusals", "DEFAULT_MIN_PARAM_UNC",
            "DEFAULT_MIN_INPUT_UNC", "DEFAULT_MAX_AGE_DAYS", "CLOCK_SKEW"]
 
 DEFAULT_MIN_PARAM_UNC = 0.0
@@ -82,6 +89,9 @@ class Policy:
     source: str = "defaults"
     gate_file: str | None = None    # where the rig's gate file is (or would be)
     weakened: tuple = ()            # what the gate file asks less of than the defaults, one line each
+    require_evidence: bool = False  # [require] nonlinear_evidence
+    min_evidence_runs: int = 0      # [require] min_runs
+    min_evidence_bump_m: float = 0.0   # [require] max_bump_m
 
     @classmethod
     def for_rig(cls, params, rig_path=None, trust=()) -> "Policy":
@@ -109,9 +119,11 @@ class Policy:
         return f"`[{table}] {name}` of the rig's gate (default; set it in {where})"
 
 
-_TOP = {"trusted_keys", "minimum", "maximum", "weaker_than_defaults"}
+_TOP = {"trusted_keys", "minimum", "maximum", "require", "weaker_than_defaults"}
 _MINIMUM = {"param_unc", "input_unc", "mass_range"}
 _MAXIMUM = {"age_days"}
+_REQUIRE = {"nonlinear_evidence", "min_runs", "max_bump_m"}
+MAX_EVIDENCE_RUNS = 10_000_000
 
 
 def _table(data: dict, name: str, allowed: set, path) -> dict:
@@ -135,7 +147,7 @@ def _read_gate_file(path: Path, params):
     unknown = set(data) - _TOP
     if unknown:
         raise CertificateError(f"{path}: unknown entries {sorted(unknown)}; allowed: "
-                               "trusted_keys, weaker_than_defaults, [minimum], [maximum]")
+                               "trusted_keys, weaker_than_defaults, [minimum], [maximum], [require]")
     listed = data.get("trusted_keys", [])
     if not (isinstance(listed, list) and all(isinstance(k, str) for k in listed)):
         raise CertificateError(f"{path}: trusted_keys = {listed!r}: must be a list of key file names")
@@ -153,6 +165,7 @@ def _read_gate_file(path: Path, params):
     if "age_days" in maximum:
         kw["max_age_days"] = check_number(maximum["age_days"], f"{path}: maximum.age_days", 0.0,
                                           MAX_AGE_DAYS)
+    kw.update(_read_require(_table(data, "require", _REQUIRE, path), path))
     weaker = _weaker(kw, params)
     if weaker and not marked:
         raise CertificateError(f"{path}: {'; '.join(weaker)}: this gate would accept certificates "
@@ -160,6 +173,25 @@ def _read_gate_file(path: Path, params):
                                "weaker_than_defaults = true (every run then warns)")
     kw["weakened"] = tuple(f"{line} ({path}, weaker_than_defaults = true)" for line in weaker)
     return kw, listed
+
+
+def _read_require(require: dict, path) -> dict:
+    """Policy keyword arguments of the [require] table (what it asks beyond the μ proof)."""
+    kw = {}
+    wanted = require.get("nonlinear_evidence", False)
+    if not isinstance(wanted, bool):
+        raise CertificateError(f"{path}: require.nonlinear_evidence = {wanted!r}: must be true or false")
+    kw["require_evidence"] = wanted
+    if "min_runs" in require:
+        kw["min_evidence_runs"] = check_integer(require["min_runs"], f"{path}: require.min_runs", 1,
+                                                MAX_EVIDENCE_RUNS)
+    if "max_bump_m" in require:
+        kw["min_evidence_bump_m"] = check_number(require["max_bump_m"], f"{path}: require.max_bump_m", 0.0, 1.0)
+    given = sorted(set(require) - {"nonlinear_evidence"})
+    if given and not wanted:
+        raise CertificateError(f"{path}: [require] {', '.join(given)} without nonlinear_evidence = true: "
+                               "they are requirements on the evidence; set nonlinear_evidence = true")
+    return kw
 
 
 def _weaker(kw: dict, params) -> list[str]:
@@ -219,12 +251,14 @@ def _age_refusals(c: dict, policy: Policy, now: datetime) -> list[str]:
 
 
 def refusals(c: dict, policy: Policy, run: RunConditions | None = None,
-             now: datetime | None = None) -> list[str]:
+             now: datetime | None = None, minimum: bool = True) -> list[str]:
     """Why the gate refuses schema-checked claims ``c`` (empty: it does not): the rig's minimum
-    uncertainty, the verdict, the age and, with ``run``, everything the run must match.
+    uncertainty and its [require]ments (unless ``minimum`` is False), the verdict, the age, the
+    nonlinear evidence's binding and, with ``run``, everything the run must match.
     ``qcar certify`` asks this (without a run) of the claims it is about to sign."""
     why = [] if run is None else _run_refusals(c, run)
-    why += uncertainty_refusals(c["uncertainty"], policy)
+    if minimum:
+        why += uncertainty_refusals(c["uncertainty"], policy)
     res = c["result"]
     mu = res["mu_upper_peak"]
     if mu is None or mu >= 1.0 or not res["robustly_stable"]:
@@ -232,23 +266,31 @@ def refusals(c: dict, policy: Policy, run: RunConditions | None = None,
         why.append(f"μ upper peak {shown} >= 1: the controller is NOT proved robustly stable "
                    "for this rig; the drive stays disabled")
     why += _age_refusals(c, policy, now or datetime.now(timezone.utc))
+    why += evidence_refusals(c, policy if minimum else None)
     return why
 
 
-def _run_refusals(c: dict, run: RunConditions) -> list[str]:
-    """Why claims ``c`` do not cover ``run`` (empty: they do)."""
+def binding_refusals(c: dict, params, controller, Ts: float) -> list[str]:
+    """Why claims ``c`` are not about this rig, this controller exactly and this sample time
+    (empty: they are): what a run and a campaign must both match."""
     why = []
-    if c["rig"]["params_sha256"] != rig_digest(run.params):
+    if c["rig"]["params_sha256"] != rig_digest(params):
         why.append(f"certifies a different rig (parameters of {c['rig']['source']!r}); run "
                    "`qcar certify` for this rig file")
-    why += _controller_coverage(c["controller"], run)
-    if c["loop"]["Ts"] != run.Ts:
-        why.append(f"certifies Ts = {c['loop']['Ts']!r} s, the run has --Ts {run.Ts!r}")
+    why += _controller_coverage(c["controller"], controller, params, Ts)
+    if c["loop"]["Ts"] != Ts:
+        why.append(f"certifies Ts = {c['loop']['Ts']!r} s, the run has --Ts {Ts!r}")
     kind = c["controller"]["kind"]
     model = LOOP_MODELS[kind]
     if {k: c["loop"][k] for k in model} != model:
         why.append(f"assumes the loop model {c['loop']!r}; this runtime runs a {kind} controller "
                    f"as {model}")
+    return why
+
+
+def _run_refusals(c: dict, run: RunConditions) -> list[str]:
+    """Why claims ``c`` do not cover ``run`` (empty: they do)."""
+    why = binding_refusals(c, run.params, run.controller, run.Ts)
     if c["safety"] != run.safety():
         why.append(f"certifies the safety options {c['safety']}, the run has {run.safety()}")
     lo, hi = c["uncertainty"]["mass_range"]
@@ -257,12 +299,12 @@ def _run_refusals(c: dict, run: RunConditions) -> list[str]:
     return why
 
 
-def _controller_coverage(cc: dict, run: RunConditions) -> list[str]:
+def _controller_coverage(cc: dict, ctrl, params, Ts: float) -> list[str]:
     """The run's controller must be exactly the certified one: the same kind, the gain ``==``
     or the same :func:`controller_digest`, and a state-space controller sampled at the run's Ts."""
     from qcar.plant.controllers import DiscreteStateSpace, VelocityFeedback
 
-    ctrl, shown = run.controller, getattr(run.controller, "spec", run.controller)
+    shown = getattr(ctrl, "spec", ctrl)
     if cc["kind"] == "velocity":
         if isinstance(ctrl, VelocityFeedback) and ctrl.R == cc["gain"]:
             return []
@@ -275,25 +317,36 @@ def _controller_coverage(cc: dict, run: RunConditions) -> list[str]:
     if digest != cc["sha256"]:
         why.append(f"certifies {certified} exactly; the run's controller {shown!r} has sha256 "
                    f"{digest[:16]}...: some value differs (certify it anew)")
-    for mismatch in (sample_time_mismatch(ctrl, run.Ts, "the run's --Ts"),
-                     design_point_mismatch(ctrl, run.params)):
+    for mismatch in (sample_time_mismatch(ctrl, Ts, "the run's --Ts"),
+                     design_point_mismatch(ctrl, params)):
         if mismatch:
             why.append(mismatch)
     return why
 
 
-def check(path, run: RunConditions, policy: Policy) -> dict:
-    """The claims of the certificate at ``path`` if it is signed by a trusted key, covers ``run``
-    under ``policy`` and its proof re-verifies (plus ``signed_by``, the key id, and
-    ``proof_checked``, what :func:`verify_proof` proved); otherwise CertificateError saying why."""
+def verify(path, policy: Policy, params, controller, Ts: float, run: RunConditions | None = None,
+           minimum: bool = True) -> dict:
+    """The claims of the certificate at ``path`` if it is signed by a trusted key, is about
+    ``params``, ``controller`` and ``Ts`` exactly (and covers ``run``, if given), is in date, its
+    nonlinear evidence (if any) is bound to it, meets the rig's minimum (unless ``minimum`` is
+    False) and its proof re-verifies (plus ``signed_by``, the key id, and ``proof_checked``, what
+    :func:`verify_proof` proved); otherwise CertificateError saying why. The gate's check and a
+    campaign's (``minimum=False``: a campaign tests the claims, it does not enable a drive)."""
     cert = load(path)
     signer = verify_signature(cert, policy.keys, str(path))
     claims = cert["claims"]
-    why = refusals(claims, run=run, policy=policy)
+    why = binding_refusals(claims, params, controller, Ts) if run is None else []
+    why += refusals(claims, run=run, policy=policy, minimum=minimum)
     if why:
         raise CertificateError(f"{path}: " + "; ".join(why))
     try:
-        proved = verify_proof(claims, run.params, run.controller)
+        proved = verify_proof(claims, params, controller)
     except CertificateError as exc:
         raise CertificateError(f"{path}: {exc}") from None
     return dict(claims, signed_by=signer, proof_checked=proved)
+
+
+def check(path, run: RunConditions, policy: Policy) -> dict:
+    """The claims of the certificate at ``path`` if it covers ``run`` under ``policy``
+    (:func:`verify`, the gate's check)."""
+    return verify(path, policy, run.params, run.controller, run.Ts, run=run)

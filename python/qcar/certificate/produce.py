@@ -26,6 +26,7 @@ from .claims import (
     rig_digest,
     sample_time_mismatch,
 )
+from .evidence import evidence_refusals
 from .keys import sign
 from .policy import Policy, uncertainty_refusals
 from .proof import claims_plant, proof_claims, verify_proof
@@ -69,13 +70,16 @@ def _spec(uncertainty) -> U.UncertaintySpec:
 
 
 def certify(p, rig_source: str, controller, uncertainty, Ts: float, freqs: int, safety, key,
-            valid_days: float = VALID_DAYS, policy: Policy | None = None) -> dict:
+            valid_days: float = VALID_DAYS, policy: Policy | None = None, evidence: dict | None = None) -> dict:
     """Run the analysis of ``controller`` (qcar.controllers.VelocityFeedback or
     DiscreteStateSpace; a bare number is a gain) over ``uncertainty`` (an UncertaintySpec, or
     its claims) under the ``safety`` limits (a qcar.plant.run.SafetyLimits, or their claims) and
     return the signed certificate (``key``: Ed25519 private key), valid for ``valid_days``.
     With ``policy`` (the rig's gate), an uncertainty that gate refuses is refused before the
-    analysis runs (CertificateError naming the gate's setting)."""
+    analysis runs (CertificateError naming the gate's setting). ``evidence`` (claims.evidence,
+    from qcar.campaign.evidence) is attached and signed with the claims; evidence that is not
+    about exactly this rig, controller, Ts and uncertainty, or holds a run that did not settle or
+    decay, is refused before the analysis runs (the gate's own check)."""
     import qcar
 
     ctrl = as_controller(controller)
@@ -104,6 +108,12 @@ def certify(p, rig_source: str, controller, uncertainty, Ts: float, freqs: int, 
         "safety": safety.claims(p) if isinstance(safety, SafetyLimits) else dict(safety),
     }
     _check_stop_ramp(claims["safety"]["ramp_rate_N_per_s"], p, float(Ts))
+    if evidence is not None:
+        claims["evidence"] = evidence
+    why = evidence_refusals(claims, policy)     # (and, with a policy, whether that gate requires it)
+    if why:
+        raise CertificateError(("the nonlinear evidence is refused: " if evidence is not None else
+                                "this rig's gate would refuse the certificate: ") + "; ".join(why))
     claims["result"], claims["proof"] = analyse(p, ctrl, spec, float(Ts), int(freqs))
     if claims["proof"] is not None:
         verify_proof(claims, p, ctrl)       # what the gate will check, checked before signing

@@ -1,8 +1,11 @@
 """``qcar campaign``: Monte Carlo campaigns on Dask, their verdict, and the stability map.
 
-    qcar campaign run CAMPAIGN.toml --out RESULTS [--certificate CERT.json] [--scheduler local|tcp://HOST:8786]
-                      [--workers 2] [--resume]
-    qcar campaign report RESULTS [--certificate CERT.json] [--json]
+    qcar campaign run CAMPAIGN.toml --out RESULTS [--certificate CERT.json --trust KEY.pub]
+                      [--scheduler local|tcp://HOST:8786] [--workers 2] [--resume]
+    qcar campaign report RESULTS [--certificate CERT.json] [--trust KEY.pub] [--json]
+
+A certificate is verified as the HIL gate verifies it (signature by a trusted key: --trust or the
+rig's RIG.gate.toml; its proof; rig, controller and Ts; dates) before any run or verdict.
     qcar campaign map --out MAP.png [--mass 45:125:10] [--mu-ranges 45:65,65:85,...] [--scheduler ...]
 """
 from __future__ import annotations
@@ -23,6 +26,7 @@ def add_arguments(parser) -> None:
     r.add_argument("--out", required=True, metavar="DIR", help="results directory (Parquet per chunk)")
     r.add_argument("--certificate", metavar="CERT", help="certificate JSON (instead of the file's): its controller, "
                                                          "mass range and uncertainty model")
+    _add_trust(r)
     r.add_argument("--resume", action="store_true", help="finish the chunks missing in --out")
     _add_scheduler(r)
     r.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -31,6 +35,7 @@ def add_arguments(parser) -> None:
     p = sub.add_parser("report", allow_abbrev=False, help="the verdict of a campaign against its certificate")
     p.add_argument("results", metavar="RESULTS", help="results directory of qcar campaign run")
     p.add_argument("--certificate", metavar="CERT", help="certificate JSON (default: the campaign's own)")
+    _add_trust(p)
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(campaign_func=cmd_report)
 
@@ -54,6 +59,12 @@ def add_arguments(parser) -> None:
     m.set_defaults(campaign_func=cmd_map)
 
 
+def _add_trust(parser) -> None:
+    parser.add_argument("--trust", action="append", default=[], metavar="KEY.pub",
+                        help="public key(s) the certificate may be signed by (repeatable; besides the trusted_keys "
+                             "of the rig's RIG.gate.toml)")
+
+
 def _add_scheduler(parser) -> None:
     parser.add_argument("--scheduler", default="local", metavar="WHERE",
                         help="'local' (a LocalCluster of worker processes on 127.0.0.1) or tcp://HOST:8786 (local)")
@@ -68,13 +79,14 @@ def cmd_run(args) -> int:
     from qcar import campaign
     from qcar.cli.main import EXIT_CHECK_FAILED, EXIT_INTERRUPTED
 
-    camp = campaign.load(args.campaign, certificate=args.certificate)
+    camp = campaign.load(args.campaign, certificate=args.certificate, trust=args.trust)
     try:
         res = campaign.run(camp, args.out, scheduler=args.scheduler, workers=args.workers, resume=args.resume,
-                           progress=not args.quiet)
+                           progress=not args.quiet, trust=args.trust)
     except campaign.CampaignIncomplete as e:
         again = " ".join(["qcar campaign run", args.campaign, "--out", args.out] +
                          (["--certificate", args.certificate] if args.certificate else []) +
+                         [a for k in args.trust for a in ("--trust", k)] +
                          ([] if args.scheduler == "local" else ["--scheduler", args.scheduler]) + ["--resume"])
         print(f"qcar campaign: {e.why}; {e.saved} of {e.total} chunks saved in {args.out}; `{again}` continues",
               file=sys.stderr)
@@ -88,7 +100,8 @@ def cmd_report(args) -> int:
     from qcar import campaign
     from qcar.campaign.verdict import verdict
 
-    v = verdict(campaign.read_results(args.results), campaign.read_campaign(args.results), args.certificate)
+    v = verdict(campaign.read_results(args.results), campaign.read_campaign(args.results), args.certificate,
+                trust=args.trust)
     if args.json:
         print(json.dumps(v, indent=2))
     else:
@@ -110,7 +123,7 @@ def _verdict_lines(v: dict) -> list[str]:
         lines.append("no certificate: give --certificate CERT.json for the verdict")
         return lines
     mu = cert["mu_upper_peak"]
-    claim = "robustly stable" if cert["robustly_stable"] else "NOT robustly stable (claims nothing)"
+    claim = "robustly stable (signature and proof verified)"   # (verdict() refuses any other certificate)
     lines.append(f"certificate {cert['path']}: {cert['controller']} on m_C in [{cert['mass_range'][0]:g}, "
                  f"{cert['mass_range'][1]:g}] kg, strut ±{100 * cert['param_unc']:g} %, input uncertainty "
                  f"{cert['input_unc']:g}: mu upper peak {mu if mu is None else f'{mu:.4f}'} -> {claim}")

@@ -3,6 +3,7 @@
     qcar keygen --out lab            # lab.key (private, 0600) and lab.pub
     qcar certify --controller velocity:-3000 --key lab.key --out cert.json [analysis options]
     qcar certify --controller CTRL.toml --key lab.key --out cert.json [analysis options]
+    qcar certify ... --evidence RESULTS [--evidence-campaign CAMPAIGN.toml]
     qcar hil ... --certificate cert.json --trust lab.pub
 
 The certificate binds what the analysis assumed (qcar.certificate): the rig's parameters, the
@@ -17,6 +18,13 @@ param_unc, input_unc, lfr) is the default of the options not given; what was cer
 printed. Before the analysis runs, the uncertainty is checked against the rig's gate
 (RIG.gate.toml next to --rig, or the default gate) with the gate's own code: an uncertainty the
 gate would refuse is not analysed or signed, and the message names the gate's setting.
+
+``--evidence RESULTS`` attaches a finished campaign of the same controller on the nonlinear rig
+(qcar campaign run, over exactly the uncertainty certified) as the certificate's nonlinear
+evidence, signed with the claims; with ``--evidence-campaign CAMPAIGN.toml`` certify runs that
+campaign into RESULTS first (its roads, [run] and sample counts; the controller and the uncertain
+set are the certification's). Evidence the gate would refuse (another controller, rig or set, a
+run that did not settle or decay) is refused before the analysis.
 """
 from __future__ import annotations
 
@@ -46,8 +54,85 @@ def add_arguments(parser) -> None:
       help="the certificate's claims.valid_until, days from now (365)")
     options.add_safety_limits(parser, same_as_hil=True)
     options.add_mu_analysis(parser)
+    _add_evidence_arguments(parser)
     # None: not given (the controller file's [provenance], else the usual default)
     parser.set_defaults(**{name: None for name in _DEFAULTS})
+
+
+def _add_evidence_arguments(parser) -> None:
+    parser.add_argument("--evidence", metavar="RESULTS",
+                        help="attach the nonlinear evidence of this finished campaign results directory (qcar "
+                             "campaign run of the same controller over the same uncertainty)")
+    parser.add_argument("--evidence-campaign", metavar="CAMPAIGN.toml",
+                        help="run this campaign (its roads, [run], samples) over the certified set into --evidence "
+                             "first, then attach it")
+    parser.add_argument("--workers", type=int, default=2, metavar="N",
+                        help="worker processes for --evidence-campaign (2)")
+
+
+# the entries of an --evidence-campaign file that the certification gives (controller, uncertain set)
+_GIVEN_BY_CERTIFY = {"": ("certificate", "controllers", "masses"), "struts": ("param_unc", "input_unc", "lfr")}
+
+
+def _run_evidence_campaign(args, ctrl, spec) -> None:
+    """--evidence-campaign: the campaign over the certified set, run (or resumed) into --evidence."""
+    from pathlib import Path
+
+    import tomllib
+
+    from qcar import campaign
+    from qcar.io.infiles import CAMPAIGN, read_text
+
+    path = Path(args.evidence_campaign)
+    try:
+        data = tomllib.loads(read_text(path, CAMPAIGN, option="--evidence-campaign", error=UsageError))
+    except tomllib.TOMLDecodeError as exc:
+        raise UsageError(f"--evidence-campaign {path}: not a readable TOML file ({exc})") from None
+    for table, names in _GIVEN_BY_CERTIFY.items():
+        given = [n for n in names if n in (data.get(table, {}) if table else data)]
+        if given:
+            raise UsageError(f"--evidence-campaign {path}: {', '.join(given)}: given by the certification "
+                             "(its controller and uncertain set); remove them")
+    if isinstance(data.get("rig"), str):
+        raise UsageError(f"--evidence-campaign {path}: rig: the certification's (--rig); remove it")
+    data.update(rig=str(Path(args.rig).resolve()) if args.rig else None, controllers=[ctrl.spec],
+                masses={"range": list(spec.m_range)})
+    data["struts"] = {**data.get("struts", {}), "param_unc": spec.eta_c, "input_unc": spec.input_unc,
+                      "lfr": spec.lfr}
+    if data["rig"] is None:
+        del data["rig"]
+    camp = campaign.from_dict(data, where=str(path), default_name=path.stem)
+    try:
+        res = campaign.run(camp, args.evidence, workers=args.workers, resume=True)
+    except campaign.CampaignIncomplete as e:
+        raise UsageError(f"--evidence-campaign: {e}; run the same command again to continue") from None
+    print(f"qcar certify: evidence campaign {camp.name}: {res['cases']} runs, in {args.evidence}")
+
+
+def _evidence(args, ctrl, spec):
+    """claims.evidence of --evidence (after running --evidence-campaign), or None."""
+    if args.evidence_campaign and not args.evidence:
+        raise UsageError("--evidence-campaign needs --evidence RESULTS (where its results go)")
+    if not args.evidence:
+        return None
+    from qcar import campaign
+
+    if args.evidence_campaign:
+        _run_evidence_campaign(args, ctrl, spec)
+    try:
+        return campaign.evidence_claims(args.evidence, ctrl)
+    except campaign.CampaignError as exc:
+        raise UsageError(f"--evidence: {exc}") from None
+
+
+def _evidence_line(claims) -> str:
+    ev = claims.get("evidence")
+    if ev is None:
+        return ""
+    v = ev["verdicts"]
+    return (f"; nonlinear evidence: {ev['runs']} runs ({ev['sampling']['corners']} corners, {ev['sampling']['samples']} "
+            f"samples, {len(ev['roads'])} roads, bumps up to {ev['max_bump_m']:g} m): {v['settled']} settled, "
+            f"{v['decaying']} decaying, no limit cycle")
 
 
 def _controller(text):
@@ -153,9 +238,11 @@ def run(args) -> int:
     except certificate.CertificateError as exc:
         raise UsageError(f"--key: {exc}") from None
     unc = _uncertainty_line(spec, ctrl, taken)
+    evidence = _evidence(args, ctrl, spec)
     try:
         cert = certificate.certify(p, args.rig or "built-in test rig (qcar.Params.testrig())", ctrl, spec,
-                                   args.Ts, args.freqs, limits, key, valid_days=args.valid_days, policy=policy)
+                                   args.Ts, args.freqs, limits, key, valid_days=args.valid_days, policy=policy,
+                                   evidence=evidence)
     except certificate.CertificateError as exc:
         raise UsageError(f"{ctrl.spec} over {unc}: {exc}; nothing signed") from None
     claims = cert["claims"]
@@ -170,7 +257,7 @@ def run(args) -> int:
     verdict = (f"this rig's gate ({policy.source}) accepts it (qcar hil --trust the signer's .pub)" if not why
                else f"this rig's gate ({policy.source}) will NOT accept it: {'; '.join(why)}")
     print(f"qcar certify: {ctrl.spec} at Ts {args.Ts:g} s over {unc}: mu upper peak "
-          f"{'inf' if mu is None else f'{mu:.4f}'}{proved} -> {verdict}; signed by key "
+          f"{'inf' if mu is None else f'{mu:.4f}'}{proved}{_evidence_line(claims)} -> {verdict}; signed by key "
           f"{cert['signature']['key_id']}, valid until {claims['valid_until']}; wrote {out_path}")
     for line in policy.weakened:
         print(f"qcar certify: WARNING: this rig's gate asks less than the default gate: {line}")

@@ -3,7 +3,9 @@
 Certificates come from ``qcar certify --key`` (qcar.certificate): the drive is enabled only with
 one signed by a key the rig trusts, whose claims cover this run exactly (rig, controller, Ts,
 loop delay, safety options, mass, at least the rig's minimum uncertainty) and whose proof
-re-verifies. ``--no-gate`` skips the check for experiments; it is loud and recorded in
+re-verifies. Nonlinear evidence a certificate carries (a campaign verdict of the same controller on
+the nonlinear rig, qcar.certificate.evidence) must be bound to it, and a rig whose RIG.gate.toml
+says ``[require] nonlinear_evidence = true`` refuses a certificate without it. ``--no-gate`` skips the check for experiments; it is loud and recorded in
 summary.json. :func:`decide` is the single place the session asks.
 
 In a split run each side decides on its own: the controller announces the digest of the claims
@@ -98,7 +100,8 @@ def decide(certificate: str | Path | None, no_gate: bool, run=None, rig_path=Non
                 f"maximum age {policy.max_age_days:g} days)",
                 f"proof re-verified: the D-G scalings of {claims['proof_checked']['n_intervals']} "
                 f"frequency intervals checked on the closed loop rebuilt from the claims (no "
-                f"optimisation), covering the whole axis: μ <= {claims['proof_checked']['mu_upper']:.6g} < 1")
+                f"optimisation), covering the whole axis: μ <= {claims['proof_checked']['mu_upper']:.6g} < 1",
+                _evidence_line(claims, policy))
     return GateDecision(True, False, str(certificate),
                         f"certified: mu upper peak {res['mu_upper_peak']:.4f} < 1 for m_C in "
                         f"[{unc['mass_range'][0]:g}, {unc['mass_range'][1]:g}] kg",
@@ -107,6 +110,20 @@ def decide(certificate: str | Path | None, no_gate: bool, run=None, rig_path=Non
                         verified=verified, gain=claims["controller"].get("gain"),
                         law_controller=run.controller if claims["controller"]["kind"] == "statespace" else None,
                         warnings=policy.weakened)
+
+
+def _evidence_line(claims, policy) -> str:
+    """What the gate verified of the certificate's nonlinear evidence (or that it has none)."""
+    ev = claims.get("evidence")
+    required = "required" if policy.require_evidence else "not required"
+    if ev is None:
+        return f"nonlinear evidence: none ({required} by {policy.source})"
+    good = ", ".join(f"{ev['verdicts'][k]} {k}" for k in ("settled", "decaying"))
+    return (f"nonlinear evidence ({required} by {policy.source}): campaign {ev['campaign']['name']!r} "
+            f"(digest {ev['campaign']['digest']}), {ev['runs']} runs ({ev['sampling']['corners']} corners and "
+            f"{ev['sampling']['samples']} samples of the certified set, seed {ev['sampling']['seed']}; "
+            f"{len(ev['roads'])} roads, bumps up to {ev['max_bump_m']:g} m): {good}, no limit cycle; bound to "
+            "this rig, controller, Ts and uncertainty")
 
 
 def _fmu_controller(run) -> str | None:
