@@ -58,7 +58,7 @@ def _hil_refused(capsys, tmp_path, rig, cert, says):
                  "--certificate", str(cert), "--log-dir", str(log), "--quiet"])
     err = capsys.readouterr().err
     assert code == 2, err
-    assert err.startswith("qcar hil: error: --certificate ") and says in err, err
+    assert err.startswith("qcar hil: error: --certificate: ") and says in err, err
     assert len(err.strip().splitlines()) == 1
     assert not log.exists()
 
@@ -98,7 +98,7 @@ def test_evidence_edited_and_not_re_signed_is_refused(tmp_path, capsys, evidence
 
 @pytest.mark.parametrize("min_runs, bump, says", [
     (1000, 0.05, "the nonlinear evidence has 36 runs; this rig requires at least 1000 (`[require] min_runs` in "),
-    (20, 0.1, "its largest bump is 0.05 m; this rig requires roads up to at least 0.1 m (`[require] max_bump_m` in "),
+    (20, 0.1, "the nonlinear evidence's largest bump is 0.05 m; this rig requires roads up to at least 0.1 m (`[require] max_bump_m` in "),
 ])
 def test_evidence_short_of_the_rigs_requirement_is_refused(tmp_path, capsys, evidenced, gated_rig, min_runs, bump,
                                                           says):
