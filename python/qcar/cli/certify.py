@@ -88,6 +88,9 @@ def _run_evidence_campaign(args, ctrl, spec) -> None:
         data = tomllib.loads(read_text(path, CAMPAIGN, option="--evidence-campaign", error=UsageError))
     except tomllib.TOMLDecodeError as exc:
         raise UsageError(f"--evidence-campaign {path}: not a readable TOML file ({exc})") from None
+    for table in ("struts", "masses"):
+        if not isinstance(data.get(table, {}), dict):
+            raise UsageError(f"--evidence-campaign {path}: [{table}] must be a table")
     for table, names in _GIVEN_BY_CERTIFY.items():
         given = [n for n in names if n in (data.get(table, {}) if table else data)]
         if given:
