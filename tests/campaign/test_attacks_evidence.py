@@ -85,6 +85,9 @@ def test_evidence_of_another_controller_is_refused(tmp_path, capsys, evidenced, 
      "the nonlinear evidence's verdicts add up to 36, not its 360 runs"),
     ("without a corner", lambda ev: ev["sampling"].update(corners=0, samples=12),
      "the nonlinear evidence ran no corner of the certified set"),
+    ("with a count that is no integer", lambda ev: ev.update(runs="36"),
+     "claims.evidence.runs = '36': must be an integer in [1, "),
+    ("with an entry of its own", lambda ev: ev.update(trusted=True), "claims.evidence: must have exactly the entries"),
 ])
 def test_evidence_edited_and_re_signed_by_a_trusted_key_is_refused(tmp_path, capsys, evidenced, evidence_rig, lab,
                                                                    how, edit, says):
@@ -114,6 +117,19 @@ def test_a_certificate_without_evidence_is_refused_where_the_rig_requires_it(tmp
     certificate.save(certificate.certify(P, str(evidence_rig), -5000.0, spec, 1e-3, 20, SafetyLimits(), key), plain)
     _hil_refused(capsys, tmp_path, evidence_rig, plain, "carries no nonlinear evidence (claims.evidence); this rig "
                  f"requires it (`[require] nonlinear_evidence` in {evidence_rig.with_suffix('.gate.toml')})")
+
+
+def test_certify_at_a_rig_that_requires_evidence_refuses_before_its_analysis(evidence_rig, lab, tmp_path, capsys,
+                                                                            monkeypatch):
+    from qcar.certificate import produce
+
+    monkeypatch.setattr(produce, "analyse", lambda *a: pytest.fail("the analysis ran"))
+    assert main(["certify", "--controller", "velocity:-5000", "--mass", "45:85", "--param-unc", "0.4", "--freqs", "20",
+                 "--rig", str(evidence_rig), "--key", str(lab / "lab.key"), "--out", str(tmp_path / "c.json")]) == 2
+    err = capsys.readouterr().err
+    assert "this rig's gate would refuse the certificate: carries no nonlinear evidence" in err
+    assert f"`[require] nonlinear_evidence` in {evidence_rig.with_suffix('.gate.toml')}" in err
+    assert "nothing signed" in err and not (tmp_path / "c.json").exists()
 
 
 def test_certify_refuses_evidence_of_a_limit_cycle_before_its_analysis(other_runs, lab, monkeypatch):
