@@ -42,9 +42,10 @@ def certs(lab):
 
 
 
-# The evidence campaign: the light set's 8 corners and 4 samples, each on a 1 cm and a 5 cm bump and
-# an ISO C road (36 runs), 2 s of road then the quiet road of the run verdict.
-EVIDENCE_CAMPAIGN = ('name = "light-evidence"\n[struts]\nsamples = 4\nseed = 7\n'
+# The evidence campaign: the light set's 16 corners (mass, spring, damper, input gain) and 2 samples,
+# each on a 1 cm and a 5 cm bump and an ISO C road (54 runs), 2 s of road then the quiet road of the
+# run verdict.
+EVIDENCE_CAMPAIGN = ('name = "light-evidence"\n[struts]\nsamples = 2\nseed = 7\nsample_input = true\n'
                      '[roads]\nspecs = ["bump:0.01:0.5", "bump:0.05:0.5", "iso8608:C"]\nseeds = [1]\n'
                      '[run]\nduration = 2.0\n')
 GATE = ('trusted_keys = ["lab.pub"]\nweaker_than_defaults = true\n[minimum]\nmass_range = [45.0, 85.0]\n'

@@ -80,13 +80,13 @@ def test_evidence_of_another_controller_is_refused(tmp_path, capsys, evidenced, 
      "the nonlinear evidence's param_unc = 0.1, the certificate's 0.4"),
     ("with a limit-cycle run", lambda ev: ev["verdicts"].update(
         {_a_good_verdict(ev): ev["verdicts"][_a_good_verdict(ev)] - 1, "limit cycle": 1}),
-     "holds runs that did not settle or decay (1 limit cycle of 36 runs)"),
-    ("whose counts do not add up", lambda ev: ev.update(runs=360),
-     "the nonlinear evidence's verdicts add up to 36, not its 360 runs"),
-    ("without a corner", lambda ev: ev["sampling"].update(corners=0, samples=12),
+     "holds runs that did not settle or decay (1 limit cycle of 54 runs)"),
+    ("whose counts do not add up", lambda ev: ev.update(runs=540),
+     "the nonlinear evidence's verdicts add up to 54, not its 540 runs"),
+    ("without a corner", lambda ev: ev["sampling"].update(corners=0, samples=18),
      "the nonlinear evidence ran no corner of the certified set"),
-    ("with a count that is no integer", lambda ev: ev.update(runs="36"),
-     "claims.evidence.runs = '36': must be an integer in [1, "),
+    ("with a count that is no integer", lambda ev: ev.update(runs="54"),
+     "claims.evidence.runs = '54': must be an integer in [1, "),
     ("with an entry of its own", lambda ev: ev.update(trusted=True), "claims.evidence: must have exactly the entries"),
 ])
 def test_evidence_edited_and_re_signed_by_a_trusted_key_is_refused(tmp_path, capsys, evidenced, evidence_rig, lab,
@@ -100,7 +100,7 @@ def test_evidence_edited_and_not_re_signed_is_refused(tmp_path, capsys, evidence
 
 
 @pytest.mark.parametrize("min_runs, bump, says", [
-    (1000, 0.05, "the nonlinear evidence has 36 runs; this rig requires at least 1000 (`[require] min_runs` in "),
+    (1000, 0.05, "the nonlinear evidence has 54 runs; this rig requires at least 1000 (`[require] min_runs` in "),
     (20, 0.1, "the nonlinear evidence's largest bump is 0.05 m; this rig requires roads up to at least 0.1 m (`[require] max_bump_m` in "),
 ])
 def test_evidence_short_of_the_rigs_requirement_is_refused(tmp_path, capsys, evidenced, gated_rig, min_runs, bump,

@@ -1,6 +1,6 @@
 """A campaign's results as a certificate's nonlinear evidence (``claims.evidence``,
 qcar.certificate.evidence): what ran (the campaign's digest, its rig, the controller, the uncertain
-set it sampled, the seed, the roads with their peak heights, the run options), how many runs, and
+set it sampled (mass range, strut band and, if the campaign sampled it, the input uncertainty), the seed, the roads with their peak heights, the run options), how many runs, and
 the run verdict of each, counted.
 
 The results are read through qcar.campaign.results (every chunk's digest checked) and must be
@@ -59,7 +59,8 @@ def evidence_claims(out, controller) -> dict:
         "controller": controller_claims(ctrl),
         "uncertainty": {"mass_range": [float(m) for m in camp.mass_range], "param_unc": float(camp.param_unc),
                         "input_unc": float(camp.input_unc), "lfr": camp.lfr},
-        "sampling": {"samples": int(meta["chunks"]) - corners, "corners": corners, "seed": int(camp.seed)},
+        "sampling": {"samples": int(meta["chunks"]) - corners, "corners": corners, "seed": int(camp.seed),
+                     "input": bool(camp.sample_input and camp.input_unc > 0)},
         "roads": road_claims,
         "max_bump_m": max(bumps, default=0.0),
         "run": {"duration": float(camp.duration), "settle": float(camp.settle), "Ts": float(camp.Ts),

@@ -55,7 +55,8 @@ def run_chunk(p, chunk: Chunk, controllers, roads, camp: Campaign) -> pa.Table:
     from qcar.plant.simulation import simulate_batch
 
     ps = sample_params(p, chunk.m_C, chunk.c_C0, chunk.d_C0)
-    batch = simulate_batch(ps, [chunk.m_C], controllers, [r for _, _, r in roads], t_end=camp.duration,
+    run_ctrls = [_with_input_gain(c, chunk.input_gain) for c in controllers]
+    batch = simulate_batch(ps, [chunk.m_C], run_ctrls, [r for _, _, r in roads], t_end=camp.duration,
                            Ts=camp.Ts, dt=camp.dt, solver=camp.solver, seed=camp.noise_seed, threads=1,
                            progress=None, settle=camp.settle)
     n = len(batch)
@@ -64,9 +65,10 @@ def run_chunk(p, chunk: Chunk, controllers, roads, camp: Campaign) -> pa.Table:
             "corner": np.full(n, chunk.corner)}
     for k in ("delta_TP", "delta_c", "delta_d"):
         cols[k] = np.full(n, chunk.deltas[k])
-    for k in ("m_C", "c_C0", "d_C0", "c_bar", "d_bar"):
+    for k in ("m_C", "c_C0", "d_C0", "c_bar", "d_bar", "delta_in", "input_gain"):
         cols[k] = np.full(n, getattr(chunk, k))
-    cols["controller"] = batch["controller"].astype(str)
+    named = {r.spec: c.spec for r, c in zip(run_ctrls, controllers)}   # a case is named by the controller it tests
+    cols["controller"] = np.array([named.get(c, c) for c in batch["controller"].astype(str)])
     cols["road"] = batch["road"].astype(str)
     cols["road_spec"] = np.array([roads[i % per][0] for i in range(n)])
     cols["road_seed"] = pa.array([roads[i % per][1] for i in range(n)], type=pa.int64())
@@ -77,6 +79,16 @@ def run_chunk(p, chunk: Chunk, controllers, roads, camp: Campaign) -> pa.Table:
     for k in METRICS + VERDICT_FIGURES:
         cols[k] = batch[k].astype(float)
     return pa.table(cols)
+
+
+def _with_input_gain(ctrl, gain: float):
+    """The controller whose every command is ``gain`` times ``ctrl``'s (velocity feedback: the gain
+    scaled; the passive rig commands nothing); ``gain`` 1: ``ctrl`` itself."""
+    from qcar.plant.controllers import VelocityFeedback
+
+    if gain == 1.0 or not isinstance(ctrl, VelocityFeedback):   # (the campaign file allows no other kind)
+        return ctrl
+    return VelocityFeedback(ctrl.R * gain)
 
 
 def max_workers() -> int:

@@ -28,7 +28,7 @@ class CampaignError(ValueError):
 _KEYS = {
     "": {"name", "rig", "certificate", "controllers", "masses", "struts", "roads", "run"},
     "masses": {"range"},
-    "struts": {"param_unc", "input_unc", "lfr", "samples", "seed", "corners"},
+    "struts": {"param_unc", "input_unc", "lfr", "samples", "seed", "corners", "sample_input"},
     "roads": {"specs", "seeds", "speed"},
     "run": {"duration", "Ts", "dt", "noise_seed", "settle", "solver"},
 }
@@ -48,11 +48,12 @@ class Campaign:
     controllers: tuple
     mass_range: tuple
     param_unc: float = 0.0                # eta_c = eta_d of the uncertain model
-    input_unc: float = 0.05               # not sampled (a dynamic Delta); recorded for the verdict
+    input_unc: float = 0.05               # the actuator input's uncertainty level (sampled with sample_input)
     lfr: str = "reduced"
     samples: int = 20                     # random draws besides the corners (at most MAX_SAMPLES)
     seed: int = 1
     corners: bool = True
+    sample_input: bool = False            # also sample the input uncertainty as a static gain 1 + input_unc * delta_in
     roads: tuple = ("iso8608:C",)
     seeds: tuple = (1,)
     speed: float = 10.0
@@ -90,6 +91,8 @@ class Chunk:
     d_C0: float = 0.0
     c_bar: float = 0.0
     d_bar: float = 0.0
+    delta_in: float = 0.0        # the input uncertainty's sample (0: not sampled)
+    input_gain: float = 1.0      # 1 + input_unc * delta_in: the factor on every commanded force
 
 
 def _err(where, text):
@@ -138,7 +141,8 @@ def from_dict(data: dict, where: str = "campaign", default_name: str = "campaign
     masses = data.get("masses", {}).get("range", cert["mass_range"] if cert else None)
     kw["mass_range"] = _mass_range(masses, where)
     for key, kind, lo, hi in (("param_unc", float, 0, 1), ("input_unc", float, 0, 1), ("samples", int, 0, MAX_SAMPLES),
-                              ("seed", int, 0, 2 ** 63), ("corners", bool, None, None), ("lfr", str, None, None)):
+                              ("seed", int, 0, 2 ** 63), ("corners", bool, None, None), ("lfr", str, None, None),
+                              ("sample_input", bool, None, None)):
         if key in struts:
             kw[key] = _value(struts[key], kind, lo, hi, f"{where}: [struts] {key}", hi_open=kind is float)
     if kw.get("lfr", "reduced") not in ("reduced", "paper"):
@@ -235,6 +239,13 @@ def _check_runnable(camp: Campaign, where):
             step()
         except (ParamsError, ValueError) as e:
             raise _err(where, f"{name}: {e}") from None
+    if camp.sample_input:
+        from qcar.plant.controllers import Passive, VelocityFeedback, parse_controller_spec
+
+        other = [c for c in camp.controllers if not isinstance(parse_controller_spec(c), (VelocityFeedback, Passive))]
+        if other:
+            raise _err(where, f"[struts] sample_input: the input gain is sampled for velocity feedback (and the "
+                              f"passive rig) only, not {other}")
     if camp.param_unc > 0 and (len(p.spring.table_compression) or len(p.damper.table_velocity)):
         raise _err(where, "struts with tabulated spring/damper characteristics cannot be sampled yet "
                           "(c_C0, d_C0 are linear rates); use param_unc = 0 or linear characteristics")
@@ -312,7 +323,12 @@ def certificate_facts(path) -> dict:
 def chunks(camp: Campaign, progress=None) -> list[Chunk]:
     """The corners of the real atoms' cube (if asked), then ``samples`` random draws of the
     certificate's uncertain plant model (usample's draws, seeded by ``seed``), in engineering
-    units. ``progress`` as qcar.io.progress.hook: 1e5 samples take a while to prepare."""
+    units. ``progress`` as qcar.io.progress.hook: 1e5 samples take a while to prepare.
+
+    With ``sample_input`` the actuator input's uncertainty is sampled too, as a static gain
+    1 + input_unc * delta_in (delta_in in [-1, 1]): a member of the model's set, since its weight
+    is at least input_unc at every frequency. delta_in is one more axis of the corners' cube and,
+    for the draws, comes from a generator of its own, so the strut draws stay usample's."""
     import numpy as np
 
     from qcar import uncertainty as U
@@ -322,26 +338,33 @@ def chunks(camp: Campaign, progress=None) -> list[Chunk]:
     p, spec = camp.params(), camp.uncertainty()
     model = U.plant_lfr(p, spec).sys
     names = sorted(n for n, a in model.uncertainty.items() if hasattr(a, "lo"))  # the real atoms
-    corners = list(itertools.product((-1.0, 1.0), repeat=len(names))) if camp.corners else []
+    sampled_input = camp.sample_input and camp.input_unc > 0
+    axes = names + (["delta_in"] if sampled_input else [])
+    corners = list(itertools.product((-1.0, 1.0), repeat=len(axes))) if camp.corners else []
     total = len(corners) + camp.samples
     # usample's draws without the sampled systems it would also build (the runs need the
     # parameter values only; building 1e5 systems took minutes): the same generator, the same order
     rng = np.random.default_rng(camp.seed)
+    rng_in = np.random.default_rng([camp.seed, 1])
     out, bar = [], hook(progress, "preparing samples", "sample")
     for i in range(total):
         if bar is not None and (i % 100 == 0 or i == total - 1):
             bar(i + 1, total)
         corner = i < len(corners)
         if corner:
-            deltas = dict(zip(names, corners[i]))
+            deltas = dict(zip(axes, corners[i]))
         else:
             vals = sample_values(model, rng)
             deltas = {n: float(vals[n]) for n in names}
+            if sampled_input:
+                deltas["delta_in"] = float(rng_in.uniform(-1.0, 1.0))
+        d_in = deltas.pop("delta_in", 0.0)
         eng = U.worst_parameters(p, spec, deltas)   # normalised -> engineering (eq. 15, 18)
         out.append(Chunk(i, corner, {k: float(deltas.get(k, 0.0)) for k in ("delta_TP", "delta_c", "delta_d")},
                          eng["m_C"], eng["c_C0"], eng["d_C0"],
                          _ratio(eng["c_C0"], spec.eta_c, eng["delta_c"]),
-                         _ratio(eng["d_C0"], spec.eta_d, eng["delta_d"])))
+                         _ratio(eng["d_C0"], spec.eta_d, eng["delta_d"]),
+                         float(d_in), 1.0 + camp.input_unc * float(d_in)))
     return out
 
 

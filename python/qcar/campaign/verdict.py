@@ -29,6 +29,8 @@ def _inside(cols: dict, cert: dict) -> np.ndarray:
     ok = (cols["controller"] == spec) & (m >= lo - _TOL * hi) & (m <= hi + _TOL * hi)
     for rate, bar in (("c_C0", "c_bar"), ("d_C0", "d_bar")):
         ok &= np.abs(cols[rate] / cols[bar] - 1.0) <= eta + _TOL
+    if "input_gain" in cols:       # (results of a campaign that sampled the input uncertainty)
+        ok &= np.abs(cols["input_gain"] - 1.0) <= cert["input_unc"] + _TOL
     return ok
 
 

@@ -369,7 +369,9 @@ def check_evidence_schema(ev) -> dict:
     check_number(unc["param_unc"], "claims.evidence.uncertainty.param_unc", 0.0, 1.0)
     check_number(unc["input_unc"], "claims.evidence.uncertainty.input_unc", 0.0, 1.0)
     check_text(unc["lfr"], "claims.evidence.uncertainty.lfr", 16)
-    smp = check_table(ev["sampling"], "claims.evidence.sampling", {"samples", "corners", "seed"})
+    smp = check_table(ev["sampling"], "claims.evidence.sampling", {"samples", "corners", "seed", "input"})
+    if not isinstance(smp["input"], bool):
+        raise CertificateError(f"claims.evidence.sampling.input = {smp['input']!r}: must be true or false")
     check_integer(smp["samples"], "claims.evidence.sampling.samples", 0, MAX_RUNS)
     check_integer(smp["corners"], "claims.evidence.sampling.corners", 0, 1024)
     check_integer(smp["seed"], "claims.evidence.sampling.seed", 0, 2 ** 63)

@@ -134,7 +134,7 @@ def _evidence_line(claims) -> str:
         return ""
     v = ev["verdicts"]
     return (f"; nonlinear evidence: {ev['runs']} runs ({ev['sampling']['corners']} corners, {ev['sampling']['samples']} "
-            f"samples, {len(ev['roads'])} roads, bumps up to {ev['max_bump_m']:g} m): {v['settled']} settled, "
+            f"samples{', input sampled' if ev['sampling']['input'] else ''}, {len(ev['roads'])} roads, bumps up to {ev['max_bump_m']:g} m): {v['settled']} settled, "
             f"{v['decaying']} decaying, no limit cycle")
 
 

@@ -121,7 +121,8 @@ def _evidence_line(claims, policy) -> str:
     good = ", ".join(f"{ev['verdicts'][k]} {k}" for k in ("settled", "decaying"))
     return (f"nonlinear evidence ({required} by {policy.source}): campaign {ev['campaign']['name']!r} "
             f"(digest {ev['campaign']['digest']}), {ev['runs']} runs ({ev['sampling']['corners']} corners and "
-            f"{ev['sampling']['samples']} samples of the certified set, seed {ev['sampling']['seed']}; "
+            f"{ev['sampling']['samples']} samples of the certified set, seed {ev['sampling']['seed']}, input "
+            f"uncertainty {'sampled' if ev['sampling']['input'] else 'not sampled'}; "
             f"{len(ev['roads'])} roads, bumps up to {ev['max_bump_m']:g} m): {good}, no limit cycle; bound to "
             "this rig, controller, Ts and uncertainty")
 
