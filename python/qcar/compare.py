@@ -41,6 +41,21 @@ class Comparison:
                 return r
         raise KeyError(f"no row for {controller!r} at {m_C:g} kg on {road!r}")
 
+    def _repr_html_(self) -> str:
+        """A notebook's view: qcar compare's table (seed means; the ratio to the passive rig)."""
+        from qcar.io import html
+
+        rows = []
+        for r in self.table:
+            ratio = r.get("rms_acc_vs_passive")
+            rows.append([r["controller"], float(r["m_C"]), r["road"], r["rms_acc"],
+                         "" if ratio is None else f"{100 * (ratio - 1):+.1f} %", 1e3 * r["rms_travel"],
+                         r["rms_tyre"], r["max_abs_F_act"], r["verdict"]])
+        head = ["controller", "m_C [kg]", "road", "RMS z̈_C [m/s²]", "vs passive", "RMS travel [mm]",
+                "RMS dyn. tyre load [N]", "max |F_act| [N]", "worst verdict"]
+        return html.card(f"Comparison: {len(self.controllers)} controllers x {len(self.masses)} masses x "
+                         f"{len(self.roads)} roads", html.table(rows, header=head))
+
 
 def _road_cases(road_specs, seeds, duration, speed, Ts):
     """[(spec, seed, Road)]: random roads once per seed, deterministic ones once."""

@@ -53,6 +53,7 @@ VERBS = {
     "fmu": ("fmu", "the rig as an FMI 2.0 co-simulation FMU (Simulink, OpenModelica, FMPy); a velocity-law "
                    "controller FMU", ()),
     "synth": ("synth", "robust controller synthesis (H-infinity / D-K) over a payload range", ()),
+    "report": ("report", "one self-contained HTML page of certificates, campaigns, HIL runs and syntheses", ()),
 }
 _ALIASES = {alias: verb for verb, (_, _, aliases) in VERBS.items() for alias in aliases}
 

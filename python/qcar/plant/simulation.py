@@ -288,6 +288,25 @@ class SimResult:
         """The verdict with its figures, in words (:func:`run_verdict`)."""
         return run_verdict(self.summary)
 
+    def _repr_html_(self) -> str:
+        """A notebook's view: the verdict, the RMS figures and z_C(t), F_act(t) (inline SVG)."""
+        from qcar.io import html
+
+        s = self.summary
+        rows = [("RMS chassis acceleration", html.num(s.get("rms_acc"), unit="m/s²")),
+                ("RMS chassis displacement", html.num(1e3 * s["rms_z_C"], unit="mm") if "rms_z_C" in s else "—"),
+                ("RMS suspension travel", html.num(1e3 * s["rms_travel"], unit="mm") if "rms_travel" in s else "—"),
+                ("RMS dynamic tyre load", html.num(s.get("rms_tyre"), unit="N")),
+                ("max |F_act|", html.num(s.get("max_abs_F_act"), unit="N"))]
+        plots = []
+        for name, scale, unit in (("z_C", 1e3, "mm"), ("F_act", 1.0, "N")):
+            if name in self.signals and len(self.t):
+                y = scale * (np.asarray(self[name]) - (self[name][0] if name == "z_C" else 0.0))
+                plots.append(html.line_svg(self.t, [(name, y, "-")], "t [s]",
+                                           f"{name}{' − z_C(0)' if name == 'z_C' else ''} [{unit}]"))
+        return html.card(f"SimResult: {self.m_C:g} kg, {self.controller}, {self.road}",
+                         html.badge(self.verdict_text(), self.stable), html.fields(rows), *plots)
+
 
 def simulate(p: Params, m_C: float, road: Road | None = None, controller: Controller | str | None = None,
              t_end: float = 1.0, Ts: float = 1e-3, dt: float = 1e-4, solver: str = "fixed", seed: int = 0,

@@ -36,6 +36,25 @@ class SynthResult:
     check: object = None           # DiscreteMu of the exported discrete controller
     skew: bool = False             # skew-mu synthesis (delta_TP held in [-1, 1]): mu values are skew mu
 
+    def _repr_html_(self) -> str:
+        """A notebook's view: the iterations, the controller's order and its RS/RP μ on the
+        sampled-data loop."""
+        from qcar.io import html
+
+        its = html.table([[k + 1, it.gamma, it.mu_upper, it.d_order, it.k_order, it.seconds]
+                          for k, it in enumerate(self.iterations)],
+                         header=["iteration", "γ", "μ upper", "D order", "K order", "time [s]"])
+        about = [("method", self.method + (" (skew μ)" if self.skew else "")),
+                 ("best μ (synthesis structure)", html.num(self.best.mu_upper)),
+                 ("controller order", f"{self.full_order} → {self.order} (μ {self.mu_reduced:.4g})"),
+                 ("Tustin pre-warp", html.num(self.peak_frequency, unit="rad/s"))]
+        parts = [html.fields(about), its]
+        c = self.check
+        if c is not None:
+            ok = bool(c.rs_upper < 1)
+            parts.insert(0, html.badge(f"sampled-data loop: RS μ {c.rs_upper:.4g}, RP μ {c.rp_upper:.4g}", ok))
+        return html.card("SynthResult", *parts)
+
 
 def synthesise(p: Params, spec: U.UncertaintySpec, weights: Weights, *, method: str = "dk", iterations: int = 5,
                order: int | None = None, kind: str = "reduced", measurements=DEFAULT_MEASUREMENTS,

@@ -84,6 +84,30 @@ class MuAnalysis:
             out.update(controller=controller, Ts=Ts, loop=SAMPLED_DATA_LOOP_TEXT)
         return out
 
+    def _repr_html_(self) -> str:
+        """A notebook's view: the verdict, the peaks, the worst case in engineering units and the
+        μ bounds over frequency (inline SVG)."""
+        from qcar.io import html
+
+        spec = self.spec
+        verdict = "robustly stable" if self.robustly_stable else "NOT robustly stable"
+        about = [("μ upper peak", html.num(self.mu_upper_peak)), ("μ lower peak", html.num(self.mu_lower_peak)),
+                 ("critical frequency", html.num(self.critical_frequency, unit="rad/s")),
+                 ("guarantee", getattr(self.result, "guarantee", "grid points only"))]
+        if spec is not None:
+            about[:0] = [("payload", f"{spec.m_range[0]:g}–{spec.m_range[1]:g} kg"),
+                         ("strut uncertainty", f"±{100 * spec.eta_c:g} %"), ("input uncertainty", html.num(spec.input_unc)),
+                         ("LFR", f"{self.lfr} ({self.lfr_size} Δ channels)")]
+        worst = html.table([[k, v, WORST_UNITS.get(k, "")] for k, v in self.worst.items()],
+                           header=["worst case", "value", "unit"])
+        w = np.asarray(self.omega, float)
+        plot = ""
+        if len(w) and np.all(np.isfinite(self.upper)):
+            plot = html.line_svg(w, [("upper bound", np.asarray(self.upper, float), "-"),
+                                     ("lower bound", np.asarray(self.lower, float), "--.")],
+                                 "ω [rad/s]", "μ", logx=True, hline=1.0)
+        return html.card("MuAnalysis", html.badge(verdict, self.robustly_stable), html.fields(about), worst, plot)
+
 
 def worst_parameters(p: Params, spec: UncertaintySpec, destab: dict, fmap=None) -> dict:
     """Engineering values of robstab's destabilising normalised deltas (``fmap``: the friction

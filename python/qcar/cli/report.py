@@ -1,0 +1,39 @@
+"""``qcar report``: one self-contained HTML page of certificates, campaigns, HIL runs, synthesised
+controllers and stability maps.
+
+    qcar report PATH... [--out report.html] [--rig TOML]
+"""
+from __future__ import annotations
+
+from qcar.cli.main import UsageError
+
+__all__ = ["add_arguments", "run"]
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("paths", nargs="+", metavar="PATH",
+                        help="a certificate JSON, a campaign results directory, a HIL run's --log-dir, a "
+                             "synthesised controller TOML or a stability map JSON (the kind is read from the "
+                             "contents); one section each, in this order")
+    parser.add_argument("--out", default="report.html", metavar="HTML",
+                        help="the page to write (report.html): one file, plotly.js inside, nothing fetched "
+                             "when it is opened")
+    parser.add_argument("--rig", metavar="TOML", help="the rig a certificate names, when it is not the built-in "
+                                                      "test rig nor the file it names")
+
+
+def run(args) -> int:
+    from qcar import report
+    from qcar.io.outfiles import check_not_input, check_output
+
+    out = check_output(args.out, "--out")
+    check_not_input(out, "--out", *args.paths)
+    if out.suffix.lower() not in (".html", ".htm"):
+        raise UsageError(f"--out {out}: the report is HTML; name it .html")
+    sections = report.build(args.paths, rig=args.rig)
+    report.write(sections, out)
+    for s in sections:
+        print(f"  {s.kind:<13} {s.path}: {s.verdict}")
+    print(f"qcar report: wrote {out} ({len(sections)} section{'s' if len(sections) != 1 else ''}, "
+          f"{out.stat().st_size / 1e6:.1f} MB)")
+    return 0
