@@ -30,7 +30,8 @@ def test_the_report_opens_offline_with_every_plot_drawn(page_file, open_page, pl
     kinds = page.eval_on_selector_all("section.qcar-section", "els => els.map(e => e.dataset.kind)")
     assert kinds == ["certificate", "campaign", "hil"]
     marks = plotly_marks(page)
-    assert len(marks) == expected and expected >= 8
+    # the certificate's μ plot, the campaign's map, the HIL run's chassis, forces, sensors, drive state, frames
+    assert len(marks) == expected == 7
     blank = [m for m in marks if m["svg"] == 0 or m["marks"] == 0]
     assert not blank, blank
     verdicts = page.eval_on_selector_all("section .qcar-verdict", "els => els.map(e => e.dataset.ok)")

@@ -43,16 +43,19 @@ def test_each_kind_is_told_from_its_contents_not_its_name(made, tmp_path):
     assert report.detect(mapfile) == "stability map"
 
 
+def _write(path, text):
+    path.parent.mkdir(exist_ok=True)
+    path.write_text(text)
+    return path
+
+
 @pytest.mark.parametrize("make, says", [
     (lambda d: d / "missing", "no such file or directory"),
-    (lambda d: (d / "x.json").write_text('{"format": "something-else/1"}') and d / "x.json",
-     "JSON with format 'something-else/1'"),
-    (lambda d: (d / "e").mkdir() or (d / "e" / "a.txt").write_text("") or d / "e",
-     "neither campaign.json and chunks/ nor summary.json (holds a.txt)"),
-    (lambda d: shutil.copy("rig/controllers/example_ss.toml", d / "c.toml") and d / "c.toml",
+    (lambda d: _write(d / "x.json", '{"format": "something-else/1"}'), "JSON with format 'something-else/1'"),
+    (lambda d: _write(d / "e" / "a.txt", "").parent, "neither campaign.json and chunks/ nor summary.json (holds a.txt)"),
+    (lambda d: _write(d / "c.toml", open("rig/controllers/example_ss.toml").read()),
      "a controller file without a synthesis's [provenance]"),
-    (lambda d: (d / "r").mkdir() or (d / "r" / "summary.json").write_text("{}") or d / "r",
-     "not the summary of a qcar hil run"),
+    (lambda d: _write(d / "r" / "summary.json", "{}").parent, "not the summary of a qcar hil run"),
     (lambda d: os.mkfifo(d / "fifo") or d / "fifo", "not a regular file or directory"),
 ])
 def test_anything_else_is_one_line_naming_it_and_nothing_is_written(tmp_path, capsys, make, says):
@@ -82,7 +85,10 @@ def test_the_certificate_section_reanalyses_what_the_claims_say(made):
     # the proof's intervals, as drawn: contiguous from 0 to infinity, each bound at most the claimed peak
     ivs = sorted(rcert.proved_intervals(claims))
     assert ivs[0][0] == 0.0 and math.isinf(ivs[-1][1])
-    assert all(b[0] <= a_[1] * (1 + 1e-12) for a_, b in zip(ivs, ivs[1:]))
+    reach = ivs[0][1]
+    for lo, hi, _ in ivs[1:]:              # no gap: each interval starts where the ones before reach
+        assert lo <= reach * (1 + 1e-12), (lo, reach)
+        reach = max(reach, hi)
     assert max(beta for _, _, beta in ivs) <= claims["result"]["mu_upper_peak"] * (1 + 1e-12)
     # the upper curve lies below the proved bound of every interval it falls in
     for w, up in zip(a.omega, a.upper):
@@ -128,7 +134,8 @@ def test_the_campaign_section_agrees_with_qcar_campaign_report(made, capsys):
     v = json.loads(out)
     sec = report.read(made.campaign)
     ins = v["inside"]
-    assert sec.verdict.startswith(f"{ins['stable']} of {ins['cases']} cases stable inside the certified set")
+    held = "as certified" if ins["stable"] == ins["cases"] else "the certificate is contradicted"
+    assert sec.verdict.startswith(f"{ins['stable']} of {ins['cases']} cases stable inside the certified set: {held}")
     assert sec.ok is (ins["stable"] == ins["cases"])
     marks = sum(len(t.x) for t in sec.figures[0].data)
     assert marks == v["cases"]                       # every case on the map, once
@@ -195,7 +202,9 @@ def test_result_objects_show_themselves_in_a_notebook(rig):
     page = a._repr_html_()
     assert ("robustly stable" if a.robustly_stable else "NOT robustly stable") in page
     assert f"{a.mu_upper_peak:.4g}" in page and "<svg" in page and "N s/m" in page
-    comparison = qcar.compare.compare(rig, ["passive", GAIN], [45.0], roads=["bump:0.05:0.5"], seeds=(1,),
+    from qcar.compare import compare
+
+    comparison = compare(rig, ["passive", GAIN], [45.0], roads=["bump:0.05:0.5"], seeds=(1,),
                                       duration=1.0, keep_signals=False)
     page = comparison._repr_html_()
     assert page.count("<tr>") == 1 + len(comparison.table)

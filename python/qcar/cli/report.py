@@ -24,8 +24,11 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     from qcar import report
+    from qcar.cli import options
     from qcar.io.outfiles import check_not_input, check_output
 
+    if args.rig is not None:
+        options.load_rig(args.rig)          # a rig file that cannot be read is an error, not "no rig"
     out = check_output(args.out, "--out")
     check_not_input(out, "--out", *args.paths)
     if out.suffix.lower() not in (".html", ".htm"):

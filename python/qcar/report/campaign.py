@@ -48,13 +48,13 @@ def section(path, certificate=None) -> Section:
 
 
 def _verdict_line(v: dict) -> tuple[str, bool | None]:
-    done = f"{v['cases']} of {v['expected_cases']} cases, {v['stable']} stable"
+    done = f"{v['cases']} of {v['expected_cases']} cases run, {v['stable']} stable"
     if "certificate" not in v:
         return f"{done}; no certificate to judge them against", None
     ins = v["inside"]
     ok = ins["stable"] == ins["cases"]
-    return (f"{ins['stable']} of {ins['cases']} cases stable inside the certified set "
-            f"({'as certified' if ok else 'the certificate is contradicted'}); {done}"), ok
+    return (f"{ins['stable']} of {ins['cases']} cases stable inside the certified set: "
+            f"{'as certified' if ok else 'the certificate is contradicted'} ({done})"), ok
 
 
 def _counts(v: dict) -> str:
