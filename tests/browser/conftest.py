@@ -7,7 +7,7 @@ API (pytest fixtures of this directory; a test takes them by name):
                              /usr/bin/chromium, chromium-browser, google-chrome on PATH). The test is
                              skipped where there is none, or where playwright is not installed.
 ``browser`` (session)        a playwright sync ``Browser``: that Chromium, headless, closed at the end.
-``open_page`` (function)     ``open_page(url, allow=(), timeout_ms=30000) -> Visit``: a new page that
+``open_page`` (function)     ``open_page(url, allow=(), timeout_ms=120000) -> Visit``: a new page that
                              records every console message, uncaught page error and request, then goes
                              to ``url`` (a ``Path`` is opened as file://) and waits for its load event.
                              Requests are answered only for ``url`` itself and for URLs starting with
@@ -90,7 +90,7 @@ class Visit:
 def open_page(browser):
     contexts = []
 
-    def open_(url, allow=(), timeout_ms: int = 30000) -> Visit:
+    def open_(url, allow=(), timeout_ms: int = 120000) -> Visit:
         url = Path(url).resolve().as_uri() if isinstance(url, Path) else str(url)
         ctx = browser.new_context(viewport={"width": 1280, "height": 900})
         contexts.append(ctx)

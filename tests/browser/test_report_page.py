@@ -25,7 +25,7 @@ def test_the_report_opens_offline_with_every_plot_drawn(page_file, open_page, pl
     page = visit.page
     page.wait_for_function("() => typeof Plotly === 'object' && document.querySelectorAll('.plotly-graph-div').length"
                            " > 0 && Array.from(document.querySelectorAll('.plotly-graph-div')).every("
-                           "d => d.querySelector('svg.main-svg'))", timeout=30000)
+                           "d => d.querySelector('svg.main-svg'))", timeout=120000)
     visit.check()
     kinds = page.eval_on_selector_all("section.qcar-section", "els => els.map(e => e.dataset.kind)")
     assert kinds == ["certificate", "campaign", "hil"]

@@ -128,6 +128,34 @@ def test_the_hil_section_counts_the_frames_python_can_reads(made):
     assert "gate passed: certificate verified" in sec.body()
 
 
+def test_a_run_that_ended_in_a_fault_shows_it(tmp_path, capsys):
+    log = tmp_path / "run"
+    code, _, _ = run_qcar(capsys, "hil", "--controller", "velocity:-60000", "--no-gate", "--duration", "0.5",
+                          "--log-dir", log, "--quiet")
+    assert code == 3                                       # a fault: the command beyond the force limit
+    summary = json.loads((log / "summary.json").read_text())
+    sec = report.read(log)
+    assert sec.ok is False and sec.verdict.startswith(f"fault after {summary['sim_time_s']:.4g} s")
+    body = sec.body()
+    assert "gate: not checked (--no-gate)" in body
+    for fault in summary["faults"]:
+        assert fault["kind"] in body and fault["code"] in body
+
+
+def test_a_campaign_whose_certificate_is_gone_still_shows_its_cases(made, monkeypatch):
+    from qcar.campaign import CampaignError
+    from qcar.campaign import verdict as V
+
+    def gone(path):
+        raise CampaignError(f"{path}: no such file")
+
+    monkeypatch.setattr(V, "certificate_facts", gone)
+    sec = report.read(made.campaign)
+    assert sec.ok is None and "no certificate to judge them against" in sec.verdict
+    assert any("no such file" in n for n in sec.notes)
+    assert sum(len(t.x) for t in sec.figures[0].data) == len(qcar.campaign.read_results(made.campaign))
+
+
 def test_the_campaign_section_agrees_with_qcar_campaign_report(made, capsys):
     code, out, _ = run_qcar(capsys, "campaign", "report", made.campaign, "--json")
     assert code == 0

@@ -205,7 +205,8 @@ def mu_figure(claims: dict, analysis=None):
                         hovertemplate="ω %{x:.4g} rad/s<br>μ lower %{y:.4f}<extra></extra>")
     xs, ys = [], []
     left, right = lo_w / 2, hi_w * (1.02 if claims["controller"]["kind"] != "velocity" else 3)
-    for a, b, beta in proved_intervals(claims):
+    intervals = proved_intervals(claims)
+    for a, b, beta in intervals:
         a, b = max(a, left), min(b, right)
         if b <= a:
             continue
@@ -213,7 +214,7 @@ def mu_figure(claims: dict, analysis=None):
         ys += [beta, beta, None]
     if xs:
         # markers at the ends: where one interval's scalings hand over to the next one's
-        fig.add_scatter(x=xs, y=ys, mode="lines+markers", name=f"proved bound on each of {len(xs) // 3} intervals",
+        fig.add_scatter(x=xs, y=ys, mode="lines+markers", name=f"proved bound on each of its {len(intervals)} intervals",
                         line=dict(color="#2ca02c", width=3), marker=dict(size=5, symbol="line-ns-open"), opacity=0.7,
                         hovertemplate="ω %{x:.4g} rad/s<br>μ < %{y:.4f} proved<extra></extra>")
     fig.add_hline(y=1.0, line=dict(color="black", dash="dot", width=1), annotation_text="μ = 1")
