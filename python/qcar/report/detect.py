@@ -16,13 +16,17 @@ import os
 import stat
 from pathlib import Path
 
+from qcar.io.infiles import Kind, read_bytes
+
 from .section import ReportError
 
-__all__ = ["KINDS", "detect", "MAX_SNIFF_BYTES"]
+__all__ = ["KINDS", "detect", "MAX_SNIFF_BYTES", "SUMMARY"]
 
 KINDS = ("certificate", "campaign", "hil", "synthesis", "stability map")
 # A certificate (with its proof) is at most 32 MiB, a controller file 16 MiB; more is none of them.
 MAX_SNIFF_BYTES = 32 * 1024 * 1024
+_INPUT = Kind("report input", "", MAX_SNIFF_BYTES)
+SUMMARY = Kind("HIL run summary", "", 16 * 1024 * 1024)     # summary.json: a few kB
 _WHAT = ("a μ certificate (qcar certify), campaign results (qcar campaign run --out), a HIL run directory "
          "(qcar hil --log-dir), a synthesised controller (qcar synth --out) or a stability map's JSON "
          "(qcar campaign map)")
@@ -51,7 +55,7 @@ def detect(path) -> str:
     if st.st_size > MAX_SNIFF_BYTES:
         raise ReportError(f"{path}: {st.st_size} bytes, more than any report input ({MAX_SNIFF_BYTES}); "
                           f"expected {_WHAT}")
-    data = path.read_bytes()
+    data = read_bytes(path, _INPUT, option="", error=ReportError)
     kind = _json_kind(data) or _toml_kind(data)
     if kind is None:
         raise ReportError(f"{path}: {_describe(data)}; expected {_WHAT}")
@@ -64,8 +68,8 @@ def _directory_kind(path: Path) -> str:
     summary = path / "summary.json"
     if _is_file(summary):
         try:
-            s = json.loads(summary.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, ValueError):
+            s = json.loads(read_bytes(summary, SUMMARY, option="", error=ReportError).decode("utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError, RecursionError):
             s = None
         if isinstance(s, dict) and {"ended", "gate", "config"} <= set(s):
             return "hil"

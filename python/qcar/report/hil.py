@@ -22,9 +22,13 @@ _FRAME = re.compile(rb"^\((\d+\.\d+)\)\s+\S+\s+([0-9A-Fa-f]{1,8})#")
 
 def section(path) -> Section:
     path = Path(path)
+    from qcar.io.infiles import read_bytes
+
+    from .detect import SUMMARY
+
     try:
-        s = json.loads((path / "summary.json").read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        s = json.loads(read_bytes(path / "summary.json", SUMMARY, option="", error=ReportError).decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise ReportError(f"{path / 'summary.json'}: not readable ({exc})") from None
     cfg, gate, faults = s.get("config") or {}, s.get("gate") or {}, s.get("faults") or []
     ended = s.get("ended", "?")
