@@ -84,7 +84,7 @@ def test_the_certificate_section_reanalyses_what_the_claims_say(made):
     assert len(a.omega) >= claims["analysis"]["freqs"]
     # the proof's intervals, as drawn: contiguous from 0 to infinity, each bound at most the claimed peak
     ivs = sorted(rcert.proved_intervals(claims))
-    assert ivs[0][0] == 0.0 and math.isinf(ivs[-1][1])
+    assert ivs[0][0] == 0.0 and math.isinf(max(hi for _, hi, _ in ivs))
     reach = ivs[0][1]
     for lo, hi, _ in ivs[1:]:              # no gap: each interval starts where the ones before reach
         assert lo <= reach * (1 + 1e-12), (lo, reach)
@@ -99,6 +99,32 @@ def test_the_certificate_section_reanalyses_what_the_claims_say(made):
     body = sec.body()
     assert "stored proof re-verified" in body
     assert f"{a.worst['m_C']:.4g}" in body and "kg" in body and "N s/m" in body
+
+
+def test_a_state_space_certificate_is_drawn_on_the_unit_circle_up_to_nyquist(made, tmp_path, capsys):
+    """Its proof's intervals are stored in nu = tan(theta / 2): drawn as frequencies, they cover
+    [0, pi / Ts] without a gap, and the re-analysed curve (the controller file found by the digest
+    the claims name) lies below them."""
+    cert = tmp_path / "ss.json"
+    code, _, err = run_qcar(capsys, "certify", "--controller", "rig/controllers/example_ss.toml", "--freqs", "20",
+                            "--key", made.keys / "lab.key", "--out", cert)
+    assert code == 0, err
+    claims = json.loads(cert.read_text())["claims"]
+    Ts = claims["loop"]["Ts"]
+    ivs = sorted(rcert.proved_intervals(claims))
+    assert ivs[0][0] == 0.0 and max(hi for _, hi, _ in ivs) == pytest.approx(math.pi / Ts, rel=1e-12)
+    reach = ivs[0][1]
+    for lo, hi, _ in ivs[1:]:
+        assert lo <= reach * (1 + 1e-12), (lo, reach)
+        reach = max(reach, hi)
+    p = rcert.find_rig(claims, cert.parent)
+    ctrl = rcert.find_controller(claims, cert.parent)
+    assert ctrl is not None and qcar.certificate.controller_digest(ctrl) == claims["controller"]["sha256"]
+    a = rcert.reanalyse(claims, p, ctrl)
+    assert a.mu_upper_peak == claims["result"]["mu_upper_peak"]
+    for w, up in zip(a.omega, a.upper):
+        assert up <= min(beta for lo, hi, beta in ivs if lo <= w <= hi) * (1 + 1e-9)
+    assert "unit circle" in report.read(cert).verdict
 
 
 def test_a_certificate_of_another_rig_shows_its_claims_and_says_why_no_curves(made, tmp_path):
