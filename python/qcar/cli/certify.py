@@ -13,7 +13,7 @@ sampled-data loop at its Ts), the uncertainty, and the run's safety limits
 differs in any of them is refused by the gate.
 
 The uncertainty a synthesised controller file records in its ``[provenance]`` (mass_range,
-param_unc, input_unc, lfr) is the default of the options not given; what was certified is
+param_unc, input_unc, lfr, friction) is the default of the options not given; what was certified is
 printed. Before the analysis runs, the uncertainty is checked against the rig's gate
 (RIG.gate.toml next to --rig, or the default gate) with the gate's own code: an uncertainty the
 gate would refuse is not analysed or signed, and the message names the gate's setting.
@@ -28,15 +28,18 @@ from qcar.cli.main import UsageError
 __all__ = ["add_arguments", "run"]
 
 # option (argparse dest) -> the [provenance] entry of a synthesised controller file
-_PROVENANCE = {"mass": "mass_range", "param_unc": "param_unc", "input_unc": "input_unc", "lfr": "lfr"}
-_DEFAULTS = {"param_unc": 0.0, "input_unc": 0.05, "lfr": "reduced", "order": 2}
+_PROVENANCE = {"mass": "mass_range", "param_unc": "param_unc", "input_unc": "input_unc", "lfr": "lfr",
+               "friction": "friction"}
+_DEFAULTS = {"param_unc": 0.0, "input_unc": 0.05, "lfr": "reduced", "order": 2, "friction": "on"}
+# [provenance] friction (the model's name, as in the claims) -> --friction
+_FRICTION = {"none": "off", "strut-damping-screening": "on"}
 
 
 def add_arguments(parser) -> None:
     a = parser.add_argument
     a("--controller", required=True, metavar="SPEC",
       help="velocity:R (N s/m) or a state-space controller file CTRL.toml (a synthesised file's "
-           "[provenance] gives the defaults of --mass, --param-unc, --input-unc, --lfr)")
+           "[provenance] gives the defaults of --mass, --param-unc, --input-unc, --lfr, --friction)")
     a("--key", required=True, metavar="FILE", help="Ed25519 private key (qcar keygen) to sign with")
     a("--out", required=True, metavar="JSON", help="certificate file to write")
     a("--Ts", type=float, default=1e-3, metavar="S",
@@ -93,6 +96,10 @@ def _fill_from_provenance(args, ctrl) -> list[str]:
         elif dest == "lfr":
             if value not in ("paper", "reduced"):
                 raise UsageError(f"{where}: allowed 'paper', 'reduced'")
+        elif dest == "friction":
+            if value not in _FRICTION:
+                raise UsageError(f"{where}: allowed {', '.join(map(repr, _FRICTION))}")
+            value = _FRICTION[value]
         elif isinstance(value, bool) or not isinstance(value, (int, float)):
             raise UsageError(f"{where}: must be a number")
         setattr(args, dest, value)
@@ -106,7 +113,8 @@ def _fill_from_provenance(args, ctrl) -> list[str]:
 def _uncertainty_line(spec, ctrl, taken) -> str:
     lo, hi = spec.m_range
     text = (f"m_C in [{lo:g}, {hi:g}] kg, param_unc {spec.eta_c:g}, input_unc {spec.input_unc:g}, "
-            f"{spec.lfr} LFR" + (f" (order {spec.order})" if spec.lfr == "paper" else ""))
+            f"{spec.lfr} LFR" + (f" (order {spec.order})" if spec.lfr == "paper" else "")
+            + f", friction {'screening' if spec.friction else 'none'}")
     if taken:
         text += f" ({', '.join(taken)} from {ctrl.source}'s [provenance])"
     return text

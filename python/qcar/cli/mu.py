@@ -37,8 +37,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--check", action="store_true", help="exit 1 unless every controller is robustly stable")
     parser.add_argument("--rp", action="store_true",
                         help="robust performance too, with the weights a qcar synth controller file was designed "
-                             "for (its [provenance]: weights file and SHA-256), on the friction-free model it was designed on "
-                             "(--friction has no effect); --controller CTRL.toml only")
+                             "for (its [provenance]: weights file and SHA-256), on the model it was designed on (its provenance's "
+                             "friction; --friction has no effect); --controller CTRL.toml only")
     parser.add_argument("--scheduler", metavar="WHERE", help="split the mass range over Dask workers: 'local' "
                                                              "(LocalCluster on 127.0.0.1) or tcp://HOST:8786")
     parser.add_argument("--split", type=int, default=None, metavar="N",
@@ -124,7 +124,8 @@ def run(args) -> int:
 
         m_range = results[0][0]["mass_range"]
         plot_mu_bounds([(_label(o), a.omega, a.upper, a.lower) for o, a in results], args.plot,
-                       title=f"m_C in [{m_range[0]:g}, {m_range[1]:g}] kg, {spec.lfr} LFR")
+                       title=f"m_C in [{m_range[0]:g}, {m_range[1]:g}] kg, {spec.lfr} LFR",
+                       nyquist=math.pi / Ts if ctrls else None)
         print(f"wrote {args.plot}", file=sys.stderr if args.json else sys.stdout)   # (stdout: the JSON)
     if args.json:   # a list, one object per analysis, however many there are
         print(json.dumps([dict(o, **_curves(a, finite_list)) for o, a in results], indent=2))
@@ -178,12 +179,11 @@ def _run_rp(args, p, spec, gains, ctrls) -> int:
             raise UsageError(f"--rp --controller {c.spec}: needs a state-space CTRL.toml written by qcar synth")
     if args.plot:
         raise UsageError("--rp has no --plot (qcar synth --plot draws RS and RP of a new design)")
-    # robust performance is the design's question, asked on the model it was designed on: qcar synth
-    # designs on the friction-free model, so --rp analyses that one (its output says friction none)
-    spec = spec.replace(friction=False)
+    # robust performance is the design's question, asked on the model it was designed on: analyse_rp
+    # takes the friction model from the file's provenance (its output's friction entry says which)
     with_bar = _Progress(args.json)
-    results = [dict(with_bar(f"RS and RP mu, {c.spec} at Ts = {c.Ts:g} s",
-                             lambda bar: analyse_rp(p, spec, c, args.freqs, progress=bar)), friction="none")
+    results = [with_bar(f"RS and RP mu, {c.spec} at Ts = {c.Ts:g} s",
+                        lambda bar: analyse_rp(p, spec, c, args.freqs, progress=bar))
                for c in ctrls]
     if args.json:
         print(json.dumps(results, indent=2))   # (the shape of every qcar mu --json: a list of analyses)

@@ -2,11 +2,14 @@
 
     qcar synth --mass 45:125 [--weights FILE] [--param-unc 0.4] [--input-unc 0.2]
                [--method hinf|dk|dgk] [--skew] [--order N] [--iterations N] [--lfr paper|reduced]
-               [--measure z_C_ddot,phi,z_C_dot] [--freqs N] [--plot PNG] --out CTRL.toml [--json]
+               [--measure z_C_ddot,phi,z_C_dot] [--friction on|off] [--freqs N] [--plot PNG]
+               --out CTRL.toml [--json]
 
 Prints the iteration table (iteration, gamma of the K step, mu upper peak, D order,
 controller order) as the iterations finish, then the exported discrete controller's RS and
-RP mu on the sampled-data loop.  Every input is checked before any work; bad input: one line,
+RP mu on the sampled-data loop and (friction on) the locked strut's mode.  The file's
+[provenance] records the friction model, so qcar certify and qcar mu --rp analyse the model the
+design covered.  Every input is checked before any work; bad input: one line,
 exit 2, nothing written.
 """
 from __future__ import annotations
@@ -27,6 +30,10 @@ def add_arguments(parser) -> None:
     options.add_mass_range(parser)
     parser.add_argument("--weights", default=None, metavar="TOML", help="performance weights (default rig/weights.toml)")
     options.add_uncertainty(parser, param_unc=0.4, input_unc=0.2, lfr=False)
+    parser.add_argument("--friction", choices=("on", "off"), default="on",
+                        help="the strut friction's screening model as in qcar mu and certify: an added strut "
+                             "damping 0..D_max N s/m as a real parameter, and the locked strut checked on the "
+                             "result (on, default); off: the seed paper's friction-free model")
     parser.add_argument("--method", choices=("hinf", "dk", "dgk"), default="dk",
                         help="hinf: one H-infinity step on the nominal plant; dk: D-K iteration on the complex "
                              "cover (default); dgk: D-G-K iteration, mixed mu (real strut and payload parameters)")
@@ -95,7 +102,8 @@ def run(args) -> int:
     m_range = spec.m_range
     say = (lambda *a: print(*a, file=sys.stderr, flush=True)) if args.json else (lambda *a: print(*a, flush=True))
     say(f"qcar synth: {args.method}{' (skew mu, delta_TP fixed)' if args.skew else ''}, {args.lfr} LFR, m_C in [{m_range[0]:g}, {m_range[1]:g}] kg, "
-        f"strut {100 * args.param_unc:g} %, input {100 * args.input_unc:g} %, measurements {','.join(meas)}")
+        f"strut {100 * args.param_unc:g} %, input {100 * args.input_unc:g} %, measurements {','.join(meas)}, "
+        f"friction {'screening' if spec.friction else 'none'}")
     say(f"{'iter':>4} {'gamma':>9} {'mu upper':>9} {'D order':>8} {'K order':>8} {'time [s]':>9}")
     t0 = time.perf_counter()
 
@@ -115,6 +123,11 @@ def run(args) -> int:
         f"{r.order} (mu {r.mu_reduced:.4f}), Tustin at Ts = {args.Ts:g} s (pre-warp {r.peak_frequency:.1f} rad/s)")
     say(f"sampled-data loop (mixed mu, true structure): RS mu {c.rs_upper:.4f} ({'<' if c.rs_upper < 1 else '>='} 1), "
         f"RP mu {c.rp_upper:.4f} ({'<' if c.rp_upper < 1 else '>='} 1)")
+    if r.locked is not None:
+        fm = r.plant.friction
+        say(f"friction screening: added strut damping 0..{fm.d_max:.4g} N s/m (real delta_f, mu >= {fm.rho:.4f} "
+            f"on this loop); locked strut {'stable' if r.locked.stable else 'NOT stable'} (controller spectral "
+            f"radius {r.locked.controller_radius:.6f}, locked rig's slowest real part {r.locked.rig_max_real:.3g} 1/s)")
     if args.skew:
         say(f"skew mu of the RP loop (delta_TP held in [-1, 1], the rest scaled): {c.skew_rp_upper:.4f} "
             f"(lower {c.skew_rp_lower:.4f}): the strut, input and performance blocks can grow by "
@@ -130,5 +143,7 @@ def run(args) -> int:
         print(json.dumps({"method": args.method, "mu_rp_peak": fin(c.rp_upper), "mu_rs_peak": fin(c.rs_upper),
                           "iterations": [{"gamma": it.gamma, "mu_upper": it.mu_upper} for it in r.iterations],
                           "order": r.order, "Ts": args.Ts, "out": str(args.out), "skew": bool(args.skew),
+                          "friction": "strut-damping-screening" if spec.friction else "none",
+                          **({"locked_strut": r.locked.summary()} if r.locked is not None else {}),
                           **({"mu_skew_rp_peak": fin(c.skew_rp_upper)} if args.skew else {})}, indent=2))
     return 0

@@ -75,11 +75,13 @@ def metrics_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def plot_mu_bounds(curves, path, title="") -> None:
+def plot_mu_bounds(curves, path, title="", nyquist=None) -> None:
     """Paper Fig. 9 style: mu upper and lower bounds over frequency [rad/s, as the command prints],
     one colour per analysis, the robust-stability limit mu = 1 dashed.  ``curves``: a list of
     (label, omega [rad/s], upper, lower); a lower bound computed only near the peaks (NaN
-    elsewhere) is drawn as dashed pieces through its points, broken where it was not computed."""
+    elsewhere) is drawn as dashed pieces through its points, broken where it was not computed.
+    ``nyquist`` [rad/s]: a sampled-data loop's pi/Ts, marked by a vertical line (there the loop's
+    matrix is real and the bounds may part; docs/sampled-data.md)."""
     import numpy as np
 
     fig, ax = pyplot().subplots(figsize=(7, 3.8))
@@ -92,6 +94,8 @@ def plot_mu_bounds(curves, path, title="") -> None:
         ax.semilogx(w[ok], lo[ok], "--", marker=".", ms=5, color=line.get_color(), lw=1.0,
                     label=f"{label}: lower bound")
     ax.axhline(1.0, color="k", ls=":", lw=0.9)
+    if nyquist:
+        ax.axvline(nyquist, color="0.4", ls="-.", lw=0.9, label=f"Nyquist pi/Ts = {nyquist:.0f} rad/s")
     ax.set_xlabel("frequency omega [rad/s]")
     ax.set_ylabel("mu")
     ax.grid(True, which="both", alpha=0.3)

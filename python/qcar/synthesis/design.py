@@ -16,7 +16,7 @@ from .rig import DEFAULT_MEASUREMENTS, rig_plant
 from .weights import Weights
 
 __all__ = ["SynthResult", "synthesise", "check_controller", "OMEGA", "Design", "load_design", "analyse_rp",
-           "RP_LOOP_TEXT"]
+           "RP_LOOP_TEXT", "design_friction"]
 
 OMEGA = np.geomspace(0.1, 1e4, 80)  # rad/s: the D step's grid (the H-infinity norm sees beyond it)
 
@@ -35,6 +35,7 @@ class SynthResult:
     plant: object = field(repr=False, default=None)
     check: object = None           # DiscreteMu of the exported discrete controller
     skew: bool = False             # skew-mu synthesis (delta_TP held in [-1, 1]): mu values are skew mu
+    locked: object = None          # the friction screening's locked-strut mode of Kd (LockedMode), or None
 
 
 def synthesise(p: Params, spec: U.UncertaintySpec, weights: Weights, *, method: str = "dk", iterations: int = 5,
@@ -63,6 +64,8 @@ def synthesise(p: Params, spec: U.UncertaintySpec, weights: Weights, *, method: 
     peak_w = float(OMEGA[int(np.argmax(best.mu))])
     Kd = discretise(K, Ts, peak_w)
     out = SynthResult(method, res.iterations, best, K, Kd, n, best.K.nstates, mu_r, peak_w, rp, skew=skew)
+    if spec.friction:  # the screening's other half: while the strut sticks the controller runs open loop
+        out.locked = U.locked_mode(p, spec, Kd)
     if check:
         out.check = check_controller(p, spec, weights, rp.measurements, Kd, Ts, kind=kind, m_design=rp.m_design,
                                      n_freqs=check_freqs, progress=check_progress,
@@ -116,9 +119,13 @@ def provenance(result: SynthResult, spec: U.UncertaintySpec, weights: Weights, k
             "input_unc": float(spec.input_unc), "lfr": kind, "skew": bool(result.skew), "order": int(result.order),
             "full_order": int(result.full_order), "discretisation": "tustin",
             "prewarp_rad_s": result.peak_frequency,
+            "friction": U.FRICTION_CLAIMS[bool(spec.friction)],
             "mu_synthesis_upper": float(result.best.mu_upper),
             "gamma": [float(it.gamma) for it in result.iterations],
             "mu_iterations": [float(it.mu_upper) for it in result.iterations]}
+    if result.locked is not None:
+        prov.update(locked_strut_stable=bool(result.locked.stable),
+                    controller_spectral_radius=float(result.locked.controller_radius))
     c = result.check
     if c is not None:
         prov.update(mu_rs_upper=_fin(c.rs_upper), mu_rs_lower=_fin(c.rs_lower), mu_rp_upper=_fin(c.rp_upper),
@@ -136,7 +143,8 @@ def _fin(v):
 def export(result: SynthResult, path, spec, weights, kind: str) -> None:
     write_controller(path, result.Kd, result.plant.measurements, result.plant.y_trim,
                      f"{result.method} synthesis, {spec.m_range[0]:g}-{spec.m_range[1]:g} kg, "
-                     f"{100 * spec.eta_c:g} % strut, {100 * spec.input_unc:g} % input uncertainty, order {result.order}",
+                     f"{100 * spec.eta_c:g} % strut, {100 * spec.input_unc:g} % input uncertainty"
+                     f"{', strut friction screened' if spec.friction else ''}, order {result.order}",
                      provenance(result, spec, weights, kind))
 
 
@@ -193,19 +201,30 @@ RP_LOOP_TEXT = ("sampled-data: ZOH, one-sample compute delay, unit circle; RP wi
                 "weighted errors")
 
 
+def design_friction(prov: dict, source) -> bool:
+    """Whether the design covered the strut friction (the [provenance] friction entry; a file
+    without it was designed on the friction-free model)."""
+    name = prov.get("friction", U.FRICTION_CLAIMS[False])
+    models = {v: k for k, v in U.FRICTION_CLAIMS.items()}
+    if name not in models:
+        raise ValueError(f"{source}: provenance friction = {name!r}: allowed are {', '.join(map(repr, models))}")
+    return models[name]
+
+
 def analyse_rp(p: Params, spec: U.UncertaintySpec, ctrl, freqs: int = 220, progress=None) -> dict:
     """RS and RP mu of a synthesised state-space controller (a qcar.controllers.DiscreteStateSpace
     loaded from a qcar synth file) on the sampled-data loop over ``spec``, with the weights of its
-    [provenance] (check_controller: the same function as qcar synth's check). Returns the summary
-    (qcar mu --json's keys plus the rp_ ones)."""
+    [provenance] (check_controller: the same function as qcar synth's check), on the model it was
+    designed on: with the strut friction's screening if its provenance says so, whatever
+    ``spec.friction``. Returns the summary (qcar mu --json's keys plus the rp_ ones and friction)."""
     import control as ct
 
     from qcar.io.jsonvalues import finite_list
     from qcar.io.jsonvalues import finite_or_none as fin
     from qcar.plant.controllers import SENSOR_NAMES
 
-    spec = spec.check(p)
     design = load_design(ctrl.source)
+    spec = spec.replace(friction=design_friction(design.provenance, ctrl.source)).check(p)
     cols = [SENSOR_NAMES.index(m) for m in design.measurements]
     Kd = ct.ss(ctrl.A, ctrl.B[:, cols], ctrl.C, ctrl.D[:, cols], ctrl.Ts)
     m_design = design.m_design if math.isfinite(design.m_design) else None
@@ -219,6 +238,7 @@ def analyse_rp(p: Params, spec: U.UncertaintySpec, ctrl, freqs: int = 220, progr
 
     return dict(controller=ctrl.spec, Ts=ctrl.Ts, mass_range=list(spec.m_range), param_unc=spec.eta_c,
                 input_unc=spec.input_unc, lfr=spec.lfr, m_design=m_design,
+                friction=U.FRICTION_CLAIMS[bool(spec.friction)],
                 weights_file=design.provenance["weights_file"], weights_sha256=design.provenance["weights_sha256"],
                 mu_upper_peak=fin(c.rs_upper), mu_lower_peak=fin(c.rs_lower), robustly_stable=bool(c.rs_upper < 1),
                 critical_frequency=crit(w_rs, up_rs),

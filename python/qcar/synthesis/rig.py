@@ -69,15 +69,20 @@ class RigPlant:
     m_design: float
     y_trim: list               # trim outputs at the design mass, one per measurement
     washout: object = None     # diag wash-out (ny x ny StateSpace) in front of K', or None
+    friction: object = None    # the friction screening's FrictionMap (spec.friction), or None
 
     @property
     def ny(self):
         return len(self.measurements)
 
 
-def _extended_plant(p, spec, kind, order):
-    """The plant LFR with outputs LFR_OUTPUTS (measurements, then deflection, tyre_load)."""
-    pl = U.plant_lfr(p, spec, kind, order=order, outputs=LFR_OUTPUTS, inputs=PLANT_INPUTS)
+def _extended_plant(p, spec, kind, order, Ts):
+    """The plant LFR with outputs LFR_OUTPUTS (measurements, then deflection, tyre_load); with
+    spec.friction the screening's added strut damping on the map of the sampled-data loop at
+    ``Ts`` (the loop the exported controller is checked and certified on, so design and check
+    cover the same dampings)."""
+    pl = U.plant_lfr(p, spec, kind, order=order, Ts=Ts if spec.friction else None, outputs=LFR_OUTPUTS,
+                     inputs=PLANT_INPUTS)
     return pl.sys, pl
 
 
@@ -122,7 +127,7 @@ def rig_plant(p: Params, spec: U.UncertaintySpec, weights: Weights, measurements
         raise ParamsError(f"measurements {meas}: choose distinct names from {list(MEASUREMENTS)}")
     meas = [m for m in MEASUREMENTS if m in meas]
     m_design = float(np.mean(spec.m_range)) if m_design is None else float(m_design)
-    S, pl = _extended_plant(p, spec, kind, order)
+    S, pl = _extended_plant(p, spec, kind, order, Ts)
     act = U.actuator_lfr(p, spec, pade_order)
     road = as_uncertain(_road_filter(weights.road, weights.road_corner))
     n_dp = 1                                              # disturbances that drive the plant
@@ -158,7 +163,7 @@ def rig_plant(p: Params, spec: U.UncertaintySpec, weights: Weights, measurements
     y_trim = [{"z_C_ddot": 0.0, "phi": tr.phi0, "z_C_dot": 0.0}[m] for m in meas]
     dist = ["road"] + [f"noise_{m}" for m in meas] + ["phi_offset"] * n_off
     return RigPlant(M, blocks, blk, names, gen, meas, dist, ["acceleration", "travel", "tyre_load", "force"],
-                    m_design, y_trim, wo)
+                    m_design, y_trim, wo, pl.friction)
 
 
 def _post(p, weights, meas, Ts, pade_order, loop_delay=True, washout_hz=0.0):
