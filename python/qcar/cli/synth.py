@@ -96,6 +96,7 @@ def _check(args, p):
 def run(args) -> int:
     from qcar.io.jsonvalues import finite_or_none as fin
     from qcar.synthesis.design import export, synthesise
+    from qcar.uncertainty import FRICTION_CLAIMS
 
     p = options.load_rig(args.rig)
     spec, meas, weights = _check(args, p)
@@ -143,7 +144,7 @@ def run(args) -> int:
         print(json.dumps({"method": args.method, "mu_rp_peak": fin(c.rp_upper), "mu_rs_peak": fin(c.rs_upper),
                           "iterations": [{"gamma": it.gamma, "mu_upper": it.mu_upper} for it in r.iterations],
                           "order": r.order, "Ts": args.Ts, "out": str(args.out), "skew": bool(args.skew),
-                          "friction": "strut-damping-screening" if spec.friction else "none",
+                          "friction": FRICTION_CLAIMS[bool(spec.friction)],
                           **({"locked_strut": r.locked.summary()} if r.locked is not None else {}),
                           **({"mu_skew_rp_peak": fin(c.skew_rp_upper)} if args.skew else {})}, indent=2))
     return 0

@@ -8,7 +8,9 @@ Inputs [w (Delta channels); d; u], outputs [z (Delta channels); e; y]:
         the digital loop's delay (1.5 Ts Pade, as in the robust-stability set-up), plus noise.
 The uncertain part is the trim-point LFR of qcar.uncertainty (plant_lfr, reduced by default)
 with the strut (delta_c, delta_d) channels and the actuator's input uncertainty (actuator_lfr)
--- the same objects rs_setup analyses.  The controller knows only its design point (the
+-- the same objects rs_setup analyses; with spec.friction also the strut friction's screening
+(an added strut damping as the real atom delta_f, on the sampled-data loop's map at Ts: the
+D step covers it like the other real parameters).  The controller knows only its design point (the
 mid-range mass by default): phi is measured relative to that trim, and the phi offset at the
 other masses, phi0(m) - phi0(m_design), enters as a low-frequency disturbance (the
 ``phi_offset`` weight), so the synthesis must keep the controller's DC gain from phi small
