@@ -170,10 +170,12 @@ def test_synth_hinf_run_writes_a_loadable_controller_and_the_json_keys(tmp_path,
     out = tmp_path / "k.toml"
     assert main(["synth", "--method", "hinf", "--order", "8", "--freqs", "24", "--out", str(out), "--json"]) == 0
     o = json.loads(capsys.readouterr().out)
-    assert set(o) == {"method", "mu_rp_peak", "mu_rs_peak", "iterations", "order", "Ts", "out", "skew"}
+    assert set(o) == {"method", "mu_rp_peak", "mu_rs_peak", "iterations", "order", "Ts", "out", "skew", "friction",
+                      "locked_strut"}
+    assert o["friction"] == "strut-damping-screening" and o["locked_strut"]["stable"] is True   # the default
     assert o["method"] == "hinf" and o["skew"] is False and o["order"] == 10 and o["Ts"] == 0.001 and o["out"] == str(out)
     assert len(o["iterations"]) == 1 and set(o["iterations"][0]) == {"gamma", "mu_upper"}
-    assert 0 < o["mu_rs_peak"] < 1  # the nominal H-infinity design is already robustly stable
+    assert 0 < o["mu_rs_peak"] < 1  # the nominal H-infinity design is already robustly stable, friction on too
     data = tomllib.loads(out.read_text())
     assert np.asarray(data["controller"]["A"]).shape == (10, 10)   # K' of order 8 times the 2-state wash-out
     assert data["provenance"]["mu_rs_upper"] == pytest.approx(o["mu_rs_peak"])
