@@ -23,9 +23,9 @@ def json_and_plot(tmp_path_factory):
     drawn = []
     real = qcar.io.report.plot_mu_bounds
 
-    def record(curves, path, title=""):
+    def record(curves, path, title="", **kw):
         drawn.extend(curves)
-        real(curves, path, title)
+        real(curves, path, title, **kw)
 
     mp = pytest.MonkeyPatch()
     mp.setattr(qcar.io.report, "plot_mu_bounds", record)

@@ -95,3 +95,16 @@ def test_just_below_nyquist_the_upper_bound_is_not_attained(loop):
     # a little further down the bounds meet again
     r = mussv(resp(3130.0)[None], blk)
     assert float(r.upper[0]) <= 1.02 * float(r.lower[0])
+
+
+def test_the_mu_plot_marks_the_nyquist_frequency(tmp_path, monkeypatch):
+    from qcar.io import report
+
+    figs = []
+    monkeypatch.setattr(report, "save_figure", lambda fig, path: figs.append(fig))
+    w = np.geomspace(1, 0.999 * math.pi / TS, 50)
+    report.plot_mu_bounds([("K", w, 0.2 + 0 * w, 0.2 + 0 * w)], tmp_path / "mu.png", nyquist=math.pi / TS)
+    report.plot_mu_bounds([("K", w, 0.2 + 0 * w, 0.2 + 0 * w)], tmp_path / "mu.png")
+    marked = [[ln for ln in f.axes[0].get_lines() if "Nyquist" in ln.get_label()] for f in figs]
+    assert [len(m) for m in marked] == [1, 0]
+    assert np.allclose(marked[0][0].get_xdata(), math.pi / TS)
