@@ -108,6 +108,6 @@ def test_friction_off_reproduces_the_friction_free_synthesis():
     c = tomllib.loads((Path(__file__).resolve().parents[2] / "rig" / "controllers" / "mu_synth.toml").read_text())
     c = c["controller"]
     committed = ct.ss(*(np.array(c[k]) for k in "ABCD"), c["Ts"])
-    w = np.geomspace(0.1, 3000, 200)
-    a, b = (np.asarray(ct.frequency_response(K, w).fresp) for K in (r.Kd, committed))
+    z = np.exp(1j * np.geomspace(0.1, 3000, 200) * c["Ts"])
+    a, b = (np.array([np.asarray(K(zk)) for zk in z]) for K in (r.Kd, committed))
     assert np.max(np.abs(a - b)) <= 1e-6 * np.max(np.abs(b))
