@@ -111,3 +111,19 @@ def test_friction_off_reproduces_the_friction_free_synthesis():
     z = np.exp(1j * np.geomspace(0.1, 3000, 200) * c["Ts"])
     a, b = (np.array([np.asarray(K(zk)) for zk in z]) for K in (r.Kd, committed))
     assert np.max(np.abs(a - b)) <= 1e-6 * np.max(np.abs(b))
+
+
+def test_the_synth_plot_marks_the_nyquist_frequency(tmp_path, monkeypatch):
+    import math
+
+    from qcar.io import report
+    from qcar.synthesis.export import DiscreteMu
+    from qcar.synthesis.plots import plot_check
+
+    figs = []
+    monkeypatch.setattr(report, "save_figure", lambda fig, path, option, dpi: figs.append(fig))
+    w = np.geomspace(1, 3138, 30)
+    curve = (w, 0.5 + 0 * w, 0.5 + 0 * w)
+    plot_check(DiscreteMu(0.5, 0.5, 0.9, 0.9, w, curve, curve), tmp_path / "s.png", nyquist=math.pi / 1e-3)
+    [line] = [ln for ln in figs[0].axes[0].get_lines() if "Nyquist" in ln.get_label()]
+    assert np.allclose(line.get_xdata(), math.pi / 1e-3)

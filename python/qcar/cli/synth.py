@@ -137,7 +137,8 @@ def run(args) -> int:
         from qcar.synthesis.plots import plot_check
 
         plot_check(c, args.plot, f"{args.method}: sampled-data loop, m_C {m_range[0]:g}-{m_range[1]:g} kg, strut "
-                   f"{100 * args.param_unc:g} %, input {100 * args.input_unc:g} %, order {r.order}")
+                   f"{100 * args.param_unc:g} %, input {100 * args.input_unc:g} %"
+                   f"{', friction screened' if spec.friction else ''}, order {r.order}", nyquist=math.pi / args.Ts)
         say(f"wrote {args.plot}")
     say(f"wrote {args.out} ({time.perf_counter() - t0:.0f} s)")
     if args.json:

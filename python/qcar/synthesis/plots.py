@@ -4,9 +4,10 @@ from __future__ import annotations
 import numpy as np
 
 
-def plot_check(check, path, title: str = "", option: str = "--plot") -> None:
+def plot_check(check, path, title: str = "", option: str = "--plot", nyquist: float | None = None) -> None:
     """Upper and lower mu bounds (RS and RP) of a DiscreteMu over frequency [rad/s, the unit of
-    qcar mu's plot and of both commands' JSON], written atomically."""
+    qcar mu's plot and of both commands' JSON], written atomically; ``nyquist``: pi/Ts [rad/s],
+    marked (the check's grid ends just below it, docs/sampled-data.md)."""
     from qcar.io.report import pyplot, save_figure
 
     plt = pyplot()
@@ -17,6 +18,8 @@ def plot_check(check, path, title: str = "", option: str = "--plot") -> None:
         ok = np.isfinite(lo)
         ax.semilogx(f[ok], np.asarray(lo)[ok], "o", ms=3, color=col, label=f"{name} lower")
     ax.axhline(1.0, color="k", lw=0.8, ls="--")
+    if nyquist:
+        ax.axvline(nyquist, color="0.4", ls="-.", lw=0.9, label=f"Nyquist pi/Ts = {nyquist:.0f} rad/s")
     ax.set_xlabel("frequency omega [rad/s]")
     ax.set_ylabel("mu")
     ax.set_title(title, fontsize=9)
