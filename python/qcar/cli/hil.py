@@ -7,11 +7,17 @@ the run ended (qcar.cli.main's table: 0 completed, 3 fault, 4 diverged, 130 inte
 """
 from __future__ import annotations
 
+import argparse
+import math
 import sys
+import time
 
 from qcar.cli import options
 
 __all__ = ["add_arguments", "run", "main", "hil_run"]
+
+MONITOR_HOLD = 10.0           # [s] the monitor serves the final state this long after the run
+MAX_MONITOR_HOLD = 86400.0
 
 
 def add_arguments(parser) -> None:
@@ -58,6 +64,34 @@ def add_arguments(parser) -> None:
     a("--no-gate", action="store_true",
       help="run WITHOUT the certificate check (experiments only; recorded in the summary)")
     a("--quiet", action="store_true", help="no live status line")
+    a("--monitor", nargs="?", const=8402, default=None, type=_port, metavar="PORT",
+      help="serve a read-only live page of the run on http://127.0.0.1:PORT/ (8402 without PORT; "
+           "0 picks a free port): signals, drive state, faults, gate verdict; from the process of "
+           "the controller node (all, controller)")
+    a("--monitor-hold", type=float, default=None, metavar="S",
+      help=f"with --monitor: keep serving the run's final state S seconds after it ended "
+           f"({MONITOR_HOLD:g}; Ctrl-C ends it sooner)")
+
+
+def _port(text: str) -> int:
+    from qcar.hil.monitor import check_port
+
+    try:
+        return check_port(int(text))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: a port number 0..65535 (0: pick a free "
+                                         "one)") from None
+
+
+def _monitor_hold(args) -> float:
+    hold = args.monitor_hold
+    if hold is None:
+        return MONITOR_HOLD
+    if args.monitor is None:
+        raise ValueError("--monitor-hold needs --monitor")
+    if not (math.isfinite(hold) and 0 <= hold <= MAX_MONITOR_HOLD):
+        raise ValueError(f"--monitor-hold {hold!r}: seconds in [0, {MAX_MONITOR_HOLD:g}]")
+    return hold
 
 
 def hil_run(args):
@@ -81,11 +115,32 @@ def _status_printer(stream):
 
 def run(args) -> int:
     """Run ``qcar hil``; returns the exit code of how the run ended."""
-    from qcar.hil import EXIT_CODES, NO_GATE_WARNING, build_session, summary_lines
+    from qcar.hil import build_session
 
     err = sys.stderr
     status = None if args.quiet or not err.isatty() else _status_printer(err)
-    session = build_session(hil_run(args), status)
+    hold = _monitor_hold(args)
+    monitor = server = None
+    if args.monitor is not None:
+        from qcar.hil.monitor import Monitor
+
+        monitor = Monitor()
+    session = build_session(hil_run(args), status, monitor)
+    if monitor is not None:
+        from qcar.hil.monitor import MonitorServer
+
+        server = MonitorServer(monitor, args.monitor)     # a port in use: exit 2, nothing written
+        print(f"qcar hil: monitor on {server.url} (read-only)", file=err, flush=True)
+    try:
+        return _run_session(session, status, err)
+    finally:
+        if server is not None:
+            _hold(server, hold, err)
+
+
+def _run_session(session, status, err) -> int:
+    from qcar.hil import EXIT_CODES, NO_GATE_WARNING, summary_lines
+
     if session.gate.no_gate:
         print(NO_GATE_WARNING, file=err)
     for line in session.gate.as_dict()["policy_warnings"]:    # a weakened gate, said at every run
@@ -98,6 +153,20 @@ def run(args) -> int:
     for line in summary_lines(summary, session.log_dir):
         print(line, file=err)
     return EXIT_CODES.get(summary["ended"], 1)
+
+
+def _hold(server, hold: float, err) -> None:
+    """Serve the final state ``hold`` s more (a lockstep run may end before a page opens)."""
+    try:
+        # not after Ctrl-C: whoever stopped the run wants the prompt back
+        if hold > 0 and server.monitor.ended not in (None, "interrupted"):
+            print(f"qcar hil: monitor: the run's final state stays on {server.url} for {hold:g} s "
+                  "(--monitor-hold; Ctrl-C ends it now)", file=err, flush=True)
+            time.sleep(hold)
+    except KeyboardInterrupt:
+        pass                          # the run is over and its summary written: just stop serving
+    finally:
+        server.close()
 
 
 def main(argv=None) -> int:

@@ -80,8 +80,9 @@ def _params(run: HilRun):
         raise ValueError(f"--rig {run.rig_path!r}: {exc}") from None
 
 
-def build_session(run: HilRun, status=None) -> Session:
-    """The Session of ``run``, every part checked first (ValueError / GateError name the option)."""
+def build_session(run: HilRun, status=None, monitor=None) -> Session:
+    """The Session of ``run``, every part checked first (ValueError / GateError name the option);
+    ``monitor``: a qcar.hil.monitor.Monitor the session feeds."""
     import qcar
 
     _positive("--mass", run.mass, "kg")
@@ -115,7 +116,8 @@ def build_session(run: HilRun, status=None) -> Session:
                        watchdog_cycles=limits.watchdog_cycles,
                        sensor_loss_cycles=limits.sensor_loss_cycles, ramp_rate=limits.ramp_rate,
                        dbc=run.dbc, gate=gate, describe=describe, status=status,
-                       rig_path=run.rig_path, rt_priority=run.rt_priority, mf4=run.mf4)
+                       rig_path=run.rig_path, rt_priority=run.rt_priority, mf4=run.mf4,
+                       monitor=monitor)
     except (BusSpecError, FileNotFoundError) as exc:
         raise ValueError(str(exc)) from None
 

@@ -123,6 +123,9 @@ class Session:
     ``on_cycle(slot, session)`` runs after the controller's command of every cycle (fault
     injection by a rogue node, a slow tick, Ctrl-C...). ``drop_sensor(k)`` makes the emulated
     sensor skip its frame at tick k. ``status(text)`` receives the live status line.
+    ``monitor`` (a :class:`qcar.hil.monitor.Monitor`) is fed from the cycle when its ``due``
+    cycle comes or the drive's state changed: two checks per cycle, a cheap copy a few tens of
+    times per second of plant time.
     """
 
     def __init__(self, *, params, mass: float, road, controller, duration: float, log_dir,
@@ -131,9 +134,13 @@ class Session:
                  watchdog_cycles: int = 5, sensor_loss_cycles: int = 5,
                  ramp_rate: float | None = None, dbc=None, gate: GateDecision | None = None,
                  describe: dict | None = None, on_cycle=None, drop_sensor=None, status=None,
-                 rig_path=None, rt_priority: int = 10, reference_frames: bool = False, mf4: bool = False):
+                 rig_path=None, rt_priority: int = 10, reference_frames: bool = False, mf4: bool = False,
+                 monitor=None):
         if node not in NODES:
             raise ValueError(f"--node {node!r}: allowed: {', '.join(NODES)}")
+        if monitor is not None and node == "plant":
+            raise ValueError("--monitor: serve it from the controller's process (--node controller "
+                             "or all): it has the readings, the drive's status, the faults and the gate")
         if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
             raise ValueError(f"--duration must be a number > 0 s, got {duration!r}")
         if not (math.isfinite(Ts) and Ts > 0):
@@ -204,6 +211,9 @@ class Session:
         self._closers = []
         self._writers = []
         self._buslog = None
+        self.monitor = monitor
+        if monitor is not None:
+            monitor.attach(self)
 
     # ------------------------------------------------------------------ set-up
 
@@ -343,6 +353,10 @@ class Session:
             self.plant_node.poll_sync(self._wait)
         self.ctrl.finish_cycle(self._wait, late_ms, self._stale)
         self._slot = slot
+        monitor = self.monitor           # two cheap checks a cycle: its due cycle, a new drive state
+        if monitor is not None and (self.ctrl.cycles >= monitor.due
+                                    or self.ctrl.drive_state is not monitor.state):
+            monitor.publish(self)
 
     def _loop(self) -> str:
         if self.node == "plant":
@@ -453,6 +467,8 @@ class Session:
             self._logdir.release("summary")
             self._write_summary(ended, error, started, wall)
             self._logdir.unlock()
+            if self.monitor is not None:
+                self.monitor.finish(self)
 
     def _write_mf4(self) -> str | None:
         """bus.log decoded with the run's DBC into bus.mf4 (qcar.io.mf4); the error, if any."""
