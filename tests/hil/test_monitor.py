@@ -6,11 +6,14 @@ import hashlib
 import http.client
 import json
 import socket
+import subprocess
+import sys
 
 import can
 import pytest
 
 from helpers import one_line_error, read_csv, run_qcar
+from qcar.hil.bus import RemoteServer
 from qcar.hil.drive import state_of_statusword
 from qcar.hil.monitor import COLUMNS, HOST, Monitor, MonitorServer, check_port
 from qcar.hil.protocol import Protocol
@@ -166,6 +169,36 @@ def test_a_page_that_comes_late_gets_the_kept_history_in_pieces(make_session, mo
     assert cycles == sorted(set(cycles))
     assert monitor.snapshot(total - 1)["samples"]["rows"] == []
     assert monitor.snapshot(total - 1)["samples"]["dropped"] == 0
+
+
+def test_the_controllers_process_of_a_split_run_serves_what_it_sees(make_session, tmp_path):
+    """Across processes the monitor is in the controller's: its readings, the drive's status and
+    EMCYs off the bus, no plant state. An E-stop frame from it faults the plant process."""
+    def estop(slot, session):
+        if session.ctrl.phase == "running" and session.ctrl.ticks == 200:
+            session.ctrl.bus.send(Protocol().encode_estop(True))
+
+    with RemoteServer() as server:
+        plant = subprocess.Popen([sys.executable, "-m", "qcar.hil", "--controller", "velocity:-3000",
+                                  "--duration", "0.5", "--no-gate", "--quiet", "--node", "plant",
+                                  "--bus", server.spec, "--log-dir", str(tmp_path / "plant")],
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        monitor, session, summary = run_with_monitor(
+            make_session, duration=0.5, node="controller", bus=server.spec, on_cycle=estop)
+        _, err = plant.communicate(timeout=120)
+    assert summary["ended"] == "fault" and plant.returncode == 3, err
+    snap, rows = all_rows(monitor)
+    assert snap["run"]["in_process_plant"] is False and "drive_powered" not in snap["now"]
+    col = {name: i for i, name in enumerate(COLUMNS)}
+    assert rows and all(r[col[c]] is None for r in rows for c in ("F_set", "z_C", "z_R"))
+    seen = [(e["cycle"], e["state"]) for e in snap["transitions"]]
+    assert seen == transitions_of(status_states(session.log_dir / "bus.log"))
+    assert "FAULT" in [s for _, s in seen]
+    plant_summary = json.loads((tmp_path / "plant" / "summary_plant.json").read_text())
+    drive_fault = plant_summary["plant"]["faults"][0]
+    assert [(f["node"], f["kind"], f["code"], f["tick"]) for f in snap["faults"]] == \
+        [("drive", "emcy", drive_fault["code"], drive_fault["tick"])]
+    assert drive_fault["kind"] == "estop"
 
 
 def test_a_plant_process_has_no_monitor(make_session):

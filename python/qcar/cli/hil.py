@@ -23,6 +23,7 @@ MAX_MONITOR_HOLD = 86400.0
 def add_arguments(parser) -> None:
     """Options of ``qcar hil``."""
     from qcar.hil import BUS_FORMS, BUS_LOG_FORMATS, NODES  # (first: a missing HIL runtime says so here)
+    from qcar.hil.monitor import DEFAULT_PORT
 
     a = parser.add_argument
     options.add_rig(parser)
@@ -64,10 +65,10 @@ def add_arguments(parser) -> None:
     a("--no-gate", action="store_true",
       help="run WITHOUT the certificate check (experiments only; recorded in the summary)")
     a("--quiet", action="store_true", help="no live status line")
-    a("--monitor", nargs="?", const=8402, default=None, type=_port, metavar="PORT",
-      help="serve a read-only live page of the run on http://127.0.0.1:PORT/ (8402 without PORT; "
-           "0 picks a free port): signals, drive state, faults, gate verdict; from the process of "
-           "the controller node (all, controller)")
+    a("--monitor", nargs="?", const=DEFAULT_PORT, default=None, type=_port, metavar="PORT",
+      help=f"serve a read-only live page of the run on http://127.0.0.1:PORT/ ({DEFAULT_PORT} "
+           "without PORT; 0 picks a free port): signals, drive state, faults, gate verdict; from "
+           "the process of the controller node (all, controller)")
     a("--monitor-hold", type=float, default=None, metavar="S",
       help=f"with --monitor: keep serving the run's final state S seconds after it ended "
            f"({MONITOR_HOLD:g}; Ctrl-C ends it sooner)")

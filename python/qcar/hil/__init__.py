@@ -15,6 +15,7 @@ Modules, one concern each (arrows point downwards):
     localbus       LocalBus: the fast in-process python-can bus (--bus local, the default)
     protocol       rig/qcar.dbc: frame codecs derived from cantools, E2E CRC
     gate           the μ-certificate gate (signed certificates, qcar.certificate)
+    monitor        the read-only live page of a run (qcar hil --monitor): its feed and server
 
 See docs/hil.md.
 """

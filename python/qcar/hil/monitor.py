@@ -85,7 +85,7 @@ class Monitor:
         self.state = None
         self._offset = None                # cycles - ticks while the run goes on
         self._phase = None
-        self._now: dict = {}
+        self._now: tuple | None = None
         self._run: dict = {}
         self._end: dict | None = None
         self._t0 = None
@@ -179,7 +179,8 @@ class Monitor:
                     for i in range(start, min(start + MAX_ROWS, self._seq))]
             status = ("ended" if self._end is not None else
                       "running" if self._t0 is not None else "waiting")
-            snap = {"status": status, "run": dict(self._run), "now": dict(self._now),
+            now = _now_dict(self._now, self._run.get("Ts_s", 0.0))
+            snap = {"status": status, "run": dict(self._run), "now": now,
                     "columns": COLUMNS,
                     "samples": {"first": start, "next": start + len(rows), "total": self._seq,
                                 "dropped": max(0, first - (since + 1)),
@@ -225,20 +226,32 @@ def _row(session, ctrl, cycles: int, offset: int | None) -> tuple:
             f_set, z_c, z_r, plant_k)
 
 
-def _now(session, ctrl, cycles: int, wall: float) -> dict:
-    clock = session.clock
-    plant = session.plant_node
-    now = {"cycle": cycles, "ticks": ctrl.ticks, "t_s": ctrl.ticks * session.Ts,
-           "wall_s": wall, "phase": ctrl.phase, "drive_state": ctrl.drive_state.name,
-           "drive_enabled": ctrl.drive_state.name == "OPERATION_ENABLED",
-           "faults": len(ctrl.faults) + (len(plant.faults) if plant is not None else 0),
-           "emcy_received": len(ctrl.emcy), "sensor_frames_lost": ctrl.monitor.lost,
-           "misses": (getattr(clock, "late", 0) + getattr(clock, "skipped", 0)
-                      if session.realtime else 0)}
-    if plant is not None:
-        now["drive_powered"] = plant.drive.powered
-        now["commands_rejected"] = sum(plant.supervisor.rejected.values())
-    return now
+def _now(session, ctrl, cycles: int, wall: float) -> tuple:
+    """The counters of this cycle, raw (:func:`_now_dict` names them when a page asks)."""
+    clock, plant = session.clock, session.plant_node
+    misses = clock.late + clock.skipped if session.realtime else 0
+    if plant is None:
+        return (cycles, ctrl.ticks, wall, ctrl.phase, ctrl.drive_state, len(ctrl.faults),
+                len(ctrl.emcy), ctrl.monitor.lost, misses, None, None)
+    return (cycles, ctrl.ticks, wall, ctrl.phase, ctrl.drive_state,
+            len(ctrl.faults) + len(plant.faults), len(ctrl.emcy), ctrl.monitor.lost, misses,
+            plant.drive.powered, sum(plant.supervisor.rejected.values()))
+
+
+_NOW = ("cycle", "ticks", "wall_s", "phase", "drive_state", "faults", "emcy_received",
+        "sensor_frames_lost", "misses", "drive_powered", "commands_rejected")
+
+
+def _now_dict(now: tuple | None, Ts: float) -> dict:
+    if now is None:
+        return {}
+    d = dict(zip(_NOW, now))
+    d["t_s"] = d["ticks"] * Ts
+    d["drive_enabled"] = d["drive_state"].name == "OPERATION_ENABLED"
+    d["drive_state"] = d["drive_state"].name
+    if d["drive_powered"] is None:        # the drive is in another process
+        del d["drive_powered"], d["commands_rejected"]
+    return d
 
 
 def _plain(value):
