@@ -5,9 +5,11 @@ import base64
 import hashlib
 import http.client
 import json
+import signal
 import socket
 import subprocess
 import sys
+import time
 
 import can
 import pytest
@@ -345,9 +347,78 @@ def test_cli_bad_monitor_options(capsys, tmp_path, extra, says):
     assert not (tmp_path / "run").exists()
 
 
+def test_cli_monitor_without_a_port_takes_the_default_and_no_monitor_is_the_default():
+    import argparse
+
+    from qcar.cli.hil import add_arguments
+    from qcar.hil.monitor import DEFAULT_PORT
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    base = ["--controller", "passive", "--log-dir", "x"]
+    assert parser.parse_args([*base, "--monitor"]).monitor == DEFAULT_PORT == 8402
+    assert parser.parse_args([*base, "--monitor", "--quiet"]).monitor == DEFAULT_PORT
+    assert parser.parse_args([*base, "--monitor", "0"]).monitor == 0
+    args = parser.parse_args(base)
+    assert args.monitor is None and args.monitor_hold is None
+
+
 @pytest.mark.parametrize("port", ["65536", "-1", "http"])
 def test_cli_bad_port(capsys, tmp_path, port):
     with pytest.raises(SystemExit) as exc:
         run_qcar(capsys, *BASE, "--log-dir", tmp_path / "run", "--monitor", port)
     assert exc.value.code == 2
     assert "0..65535" in capsys.readouterr().err
+
+
+def _cli_process(tmp_path, *extra):
+    return subprocess.Popen([sys.executable, "-m", "qcar.hil", "--controller", "velocity:-3000",
+                             "--no-gate", "--quiet", "--log-dir", str(tmp_path / "run"),
+                             "--monitor", "0", *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _read_until(stream, words):
+    lines = []
+    for line in stream:
+        lines.append(line)
+        if words in line:
+            return lines
+    raise AssertionError(f"no {words!r} in {''.join(lines)}")
+
+
+def _port_of(lines):
+    url = next(x for x in lines if x.startswith("qcar hil: monitor on ")).split()[4]
+    return int(url.rsplit(":", 1)[1].strip("/"))
+
+
+def test_ctrl_c_during_the_hold_stops_serving_with_the_runs_exit_code(tmp_path):
+    proc = _cli_process(tmp_path, "--duration", "0.5", "--monitor-hold", "600")
+    try:
+        lines = _read_until(proc.stderr, "stays on")
+        port = _port_of(lines)
+        assert json.loads(request(port, "GET", "/api/snapshot")[1])["status"] == "ended"
+        proc.send_signal(signal.SIGINT)
+        _, rest = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, rest
+    assert "Traceback" not in rest
+    with pytest.raises(OSError):
+        socket.create_connection((HOST, port), timeout=2).close()
+
+
+def test_no_hold_after_a_run_stopped_by_ctrl_c(tmp_path):
+    proc = _cli_process(tmp_path, "--duration", "60", "--realtime", "--monitor-hold", "600")
+    try:
+        port = _port_of(_read_until(proc.stderr, "monitor on"))
+        for _ in range(600):                 # until the page would show the run going
+            if json.loads(request(port, "GET", "/api/snapshot")[1])["status"] == "running":
+                break
+            time.sleep(0.1)
+        proc.send_signal(signal.SIGINT)
+        _, rest = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, rest
+    assert "interrupted" in rest and "stays on" not in rest
