@@ -290,6 +290,36 @@ def test_it_listens_on_127_0_0_1_only(served):
         socket.create_connection((address, server.port), timeout=2).close()
 
 
+def test_close_ends_the_connections_a_page_keeps_alive():
+    server = MonitorServer(Monitor(), 0)
+    conn = http.client.HTTPConnection(HOST, server.port, timeout=10)
+    try:
+        conn.request("GET", "/api/snapshot")
+        first = conn.getresponse()
+        assert first.status == 200 and first.version == 11 and not first.will_close
+        first.read()
+        server.close()
+        with pytest.raises((OSError, http.client.HTTPException)):
+            conn.request("GET", "/api/snapshot")
+            conn.getresponse().read()
+    finally:
+        conn.close()
+
+
+def test_a_page_that_resets_its_connection_prints_nothing(capfd):
+    import struct
+
+    with MonitorServer(Monitor(), 0) as server:
+        for request_text in (b"", b"GET /api/snap"):        # nothing yet, half a request
+            sock = socket.create_connection((HOST, server.port), timeout=5)
+            sock.sendall(request_text)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+            sock.close()                                    # linger 0: a reset, not a FIN
+        assert request(server.port, "GET", "/api/snapshot")[0].status == 200
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""
+
+
 def test_a_busy_port_is_a_clear_error_and_0_picks_a_free_one():
     with socket.socket() as taken:
         taken.bind((HOST, 0))

@@ -30,6 +30,8 @@ import errno
 import hashlib
 import json
 import math
+import socket
+import sys
 import threading
 import time
 from http import HTTPStatus
@@ -300,6 +302,7 @@ class _Handler(BaseHTTPRequestHandler):
     """GET on fixed paths; everything else refused (see the module docstring)."""
 
     server_version = "qcar-monitor"
+    protocol_version = "HTTP/1.1"        # a page's polls reuse its connection (and its thread)
     timeout = 10                         # a client that sends nothing is dropped
 
     def __getattr__(self, name):
@@ -363,7 +366,40 @@ def _since(query: str) -> int | None:
 
 
 class _Server(ThreadingHTTPServer):
+    """Keeps its open connections, so that closing it ends those kept alive by a page too."""
+
     daemon_threads = True
+
+    def __init__(self, *args):
+        self._open: set = set()
+        self._open_lock = threading.Lock()
+        super().__init__(*args)
+
+    def process_request(self, request, client_address):
+        with self._open_lock:
+            self._open.add(request)
+        super().process_request(request, client_address)
+
+    def shutdown_request(self, request):
+        with self._open_lock:
+            self._open.discard(request)
+        super().shutdown_request(request)
+
+    def handle_error(self, request, client_address) -> None:
+        """A page that went away (reset, broken pipe, timeout) is nothing to report; anything
+        else is one line on stderr, not socketserver's traceback in the run's output."""
+        exc = sys.exc_info()[1]
+        if not isinstance(exc, OSError):
+            print(f"qcar hil: monitor: a request failed: {type(exc).__name__}: {exc}",
+                  file=sys.stderr)
+
+    def close_connections(self) -> None:
+        with self._open_lock:
+            for request in self._open:
+                try:
+                    request.shutdown(socket.SHUT_RDWR)   # its handler's next read ends it
+                except OSError:
+                    pass
 
 
 class MonitorServer:
@@ -396,6 +432,7 @@ class MonitorServer:
         """Stop serving and free the port."""
         self._httpd.shutdown()
         self._httpd.server_close()
+        self._httpd.close_connections()
         self._thread.join()
 
     def __enter__(self):
