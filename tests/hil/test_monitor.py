@@ -154,6 +154,17 @@ def test_a_fault_its_transitions_and_the_end_are_published(make_session):
     assert snap["end"]["ended"] == "fault" and snap["end"]["shutdown"] == summary["shutdown"]
 
 
+def test_a_real_time_run_publishes_its_deadline_misses(make_session):
+    monitor, session, summary = run_with_monitor(make_session, duration=0.3, realtime=True)
+    assert summary["ended"] == "completed"
+    snap, rows = all_rows(monitor)
+    assert snap["run"]["realtime"] is True and snap["now"]["misses"] == summary["timing"]["misses"]
+    assert snap["end"]["timing"] == summary["timing"]
+    seen = [(e["cycle"], e["state"]) for e in snap["transitions"]]
+    assert seen == transitions_of(status_states(session.log_dir / "bus.log"))
+    assert len([r for r in rows if r[COLUMNS.index("y_acc")] is not None]) >= 7   # 25 a second
+
+
 def test_a_page_that_comes_late_gets_the_kept_history_in_pieces(make_session, monkeypatch):
     import qcar.hil.monitor as monitor_module
 
