@@ -214,6 +214,18 @@ def test_the_controllers_process_of_a_split_run_serves_what_it_sees(make_session
     assert drive_fault["kind"] == "estop"
 
 
+def test_the_history_is_sliced_from_either_end_as_a_list_would_be():
+    import collections
+
+    from qcar.hil.monitor import _slice
+
+    for n in (0, 1, 2, 7, 30):
+        samples = collections.deque(range(n))
+        for lo in range(n + 1):
+            for hi in range(lo, n + 1):
+                assert _slice(samples, lo, hi) == list(samples)[lo:hi], (n, lo, hi)
+
+
 def test_a_plant_process_has_no_monitor(make_session):
     with pytest.raises(ValueError, match="controller's process"):
         make_session(monitor=Monitor(), node="plant", bus="remote:ws://127.0.0.1:9/")

@@ -1,6 +1,6 @@
 """A live, read-only view of a HIL run in a browser (``qcar hil --monitor``).
 
-Two parts, so that the run's loop pays for nothing but a counter check:
+Two parts, so that the run's loop pays for nothing but two cheap checks a cycle:
 
 * :class:`Monitor`, the feed. A session given one calls :meth:`Monitor.publish` from its cycle
   when the controller's cycle counter reaches :attr:`Monitor.due` -- every cycle while the drive
@@ -28,6 +28,7 @@ import collections
 import datetime
 import errno
 import hashlib
+import itertools
 import json
 import math
 import socket
@@ -177,8 +178,7 @@ class Monitor:
         with self._lock:
             first = self._seq - len(self._samples)      # sequence number of the oldest kept
             start = max(since + 1, first, 0)
-            rows = [self._samples[i - first]
-                    for i in range(start, min(start + MAX_ROWS, self._seq))]
+            rows = _slice(self._samples, start - first, min(start + MAX_ROWS, self._seq) - first)
             status = ("ended" if self._end is not None else
                       "running" if self._t0 is not None else "waiting")
             now = _now_dict(self._now, self._run.get("Ts_s", 0.0))
@@ -186,15 +186,24 @@ class Monitor:
                     "columns": COLUMNS,
                     "samples": {"first": start, "next": start + len(rows), "total": self._seq,
                                 "dropped": max(0, first - (since + 1)),
-                                "rows": [_json_row(r) for r in rows]},
+                                "rows": rows},
                     "transitions": self._transitions.listed(),
                     "transitions_total": self._transitions.total,
                     "faults": self._faults.listed(), "faults_total": self._faults.total,
                     "end": self._end}
         samples = snap.pop("samples")
+        samples["rows"] = [_json_row(r) for r in rows]
         snap = _finite(snap)
         snap["samples"] = samples
         return snap
+
+
+def _slice(samples: collections.deque, lo: int, hi: int) -> list:
+    """samples[lo:hi], walked from the nearer end (a page's poll asks for the newest few)."""
+    n = len(samples)
+    if n - lo < lo:
+        return list(itertools.islice(reversed(samples), n - hi, n - lo))[::-1]
+    return list(itertools.islice(samples, lo, hi))
 
 
 def _verdict(gate) -> str:
