@@ -3,18 +3,12 @@ playwright) opens the page before a short lockstep run and follows it: the drive
 enabled, then disabled again at the end, the plots drawn, no console error.
 
 The run is held (its ``on_cycle`` hook waits) at two points until the page has shown the state of
-that moment, so the test does not depend on how fast the machine is. Skipped where chromium or
-playwright is missing."""
-import shutil
+that moment, so the test does not depend on how fast the machine is. The browser is the fixture of this
+directory (skipped where Chromium or playwright is missing)."""
 import threading
-
-import pytest
 
 from qcar.hil.monitor import Monitor, MonitorServer
 
-CHROMIUM = shutil.which("chromium")
-sync_api = pytest.importorskip("playwright.sync_api")
-pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="no chromium on this machine")
 HOLD_S = 60.0            # the run waits at most this long for the page
 WAIT_MS = 30_000         # the page has this long to show a state
 
@@ -30,14 +24,6 @@ SERIES_PIXELS = """(id) => {
   }
   return n;
 }"""
-
-
-@pytest.fixture(scope="module")
-def browser():
-    with sync_api.sync_playwright() as pw:
-        chromium = pw.chromium.launch(executable_path=CHROMIUM, headless=True)
-        yield chromium
-        chromium.close()
 
 
 def drive_badge(page):
