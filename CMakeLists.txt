@@ -36,6 +36,8 @@ add_library(qcar_plant STATIC
   cpp/src/simulation.cpp
   cpp/src/verdict.cpp
   cpp/src/batch.cpp
+  cpp/src/lanes_avx2.cpp
+  cpp/src/lanes_portable.cpp
 )
 target_include_directories(qcar_plant PUBLIC cpp/include)
 target_link_libraries(qcar_plant PUBLIC Eigen3::Eigen SUNDIALS::cvode_shared SUNDIALS::nvecserial_shared
@@ -49,8 +51,10 @@ add_library(qcar_mu STATIC
 target_include_directories(qcar_mu PUBLIC cpp/include)
 target_link_libraries(qcar_mu PUBLIC Eigen3::Eigen)
 
-# errno is never read: lets the compiler inline sqrt (8 % fewer instructions per step, callgrind)
-target_compile_options(qcar_plant PRIVATE -Wall -Wextra -fno-math-errno)
+# errno is never read: lets the compiler inline sqrt (8 % fewer instructions per step, callgrind).
+# No contraction to fused multiply-adds: the batch's SIMD lanes must round as the scalar stepper
+# does, on every CPU (no -march either: lanes_avx2.cpp asks for AVX2 itself, used where present).
+target_compile_options(qcar_plant PRIVATE -Wall -Wextra -fno-math-errno -ffp-contract=off)
 target_compile_options(qcar_mu PRIVATE -Wall -Wextra -fno-math-errno)
 # complex products and quotients without C99 Annex G's NaN + jNaN recovery (the mu code checks
 # finiteness itself; finite products are unchanged, quotients may differ in the last bit, and the

@@ -245,7 +245,11 @@ PYBIND11_MODULE(_plant, m) {
          const std::vector<int>& ctrl_idx, const std::vector<Road>& roads,
          const std::vector<std::shared_ptr<Controller>>& ctrls, double t_end, double Ts, double dt,
          const std::string& solver, double rtol, double atol, uint64_t seed, int threads, int record_every,
-         double settle, py::object progress) {
+         double settle, py::object progress, int lanes, const std::string& isa) {
+        LaneIsa lane_isa = LaneIsa::Auto;
+        if (isa == "avx2") lane_isa = LaneIsa::Avx2;
+        else if (isa == "portable") lane_isa = LaneIsa::Portable;
+        else if (isa != "auto") throw std::invalid_argument("isa = '" + isa + "' is not one of 'auto', 'avx2', 'portable'");
         if (masses.size() != road_idx.size() || masses.size() != ctrl_idx.size())
           throw std::invalid_argument("masses, road and controller indices must have the same length");
         std::vector<BatchCase> cases(masses.size());
@@ -268,7 +272,7 @@ PYBIND11_MODULE(_plant, m) {
         std::vector<SimRecord> out;
         try {
           py::gil_scoped_release release;
-          out = simulate_batch(p, cases, roads, ctrls, t_end, o, threads, record_every, settle, cb);
+          out = simulate_batch(p, cases, roads, ctrls, t_end, o, threads, record_every, settle, cb, lanes, lane_isa);
         } catch (const std::runtime_error&) {
           if (pending) throw std::move(*pending);
           throw;
@@ -278,5 +282,7 @@ PYBIND11_MODULE(_plant, m) {
       py::arg("params"), py::arg("masses"), py::arg("road_idx"), py::arg("ctrl_idx"), py::arg("roads"),
       py::arg("controllers"), py::arg("t_end"), py::arg("Ts"), py::arg("dt"), py::arg("solver"), py::arg("rtol"),
       py::arg("atol"), py::arg("seed"), py::arg("threads"), py::arg("record_every"), py::arg("settle"),
-      py::arg("progress"));
+      py::arg("progress"), py::arg("lanes") = 4, py::arg("isa") = "auto");
+  m.def("lane_isa", []() { return std::string(lane_isa_name()); },
+        "The SIMD kernel simulate_batch's lanes use on this CPU: 'avx2' or 'portable'.");
 }

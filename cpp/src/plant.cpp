@@ -1,5 +1,6 @@
 #include "qcar/plant.hpp"
 
+#include "plant_kernel.hpp"
 #include "qcar/friction.hpp"
 
 #include <algorithm>
@@ -31,7 +32,7 @@ bool uses_karnopp(FrictionModel f) { return f == FrictionModel::CoulombViscous |
 // Stribeck level for eq. (8) (without lag when T_strib = 0).
 double karnopp_level(const Friction& fr, const State& x, double v) {
   if (fr.model == FrictionModel::CoulombViscous) return fr.F_coul;
-  return fr.T_strib > 0 ? x[X_FRIC] : stribeck_level(fr, v);
+  return fr.T_strib > 0 ? x[X_FRIC] : fr.F_coul + (fr.F_stat - fr.F_coul) * qexp(-std::abs(v) / fr.v_strib);
 }
 
 // The equilibrium condition (phi-row of Lagrange's equations at rest):
@@ -133,77 +134,68 @@ Model::Model(const Params& p, double m_C) : p_(p), m_C_(m_C) {
   p_.strut.damper.prepare();
   p_.validate();
   trim_ = equilibrium(p_, m_C);
+  build_constants();
 }
 
-double Model::tyre_force(const State& x, const Inputs& u, bool contact, double s, double c, double* compression) const {
-  const double lt = p_.geometry.l_Tstar;
-  const double xi = u.z_R - (x[X_ZC] - lt * c);                    // tyre compression
-  const double xi_dot = u.z_R_dot - (x[X_ZC_DOT] + lt * s * x[X_PHI_DOT]);
-  if (compression) *compression = xi;
-  const double F = p_.tyre.c_W * xi + p_.tyre.d_W * xi_dot;
-  if (!p_.tyre.lift_off) return F;
-  return contact ? F : 0.0;
+Model::Model(const Model& o) : p_(o.p_), m_C_(o.m_C_), trim_(o.trim_) { build_constants(); }
+
+void Model::build_constants() {
+  const Geometry& g = p_.geometry;
+  const Friction& fr = p_.friction;
+  const Actuator& a = p_.actuator;
+  ModelConstants& c = c_;
+  c.mW = p_.m_W;
+  c.grav = p_.gravity;
+  c.lt = g.l_Tstar;
+  const double k = g.l_A * g.l_T;
+  c.l2 = g.l_A * g.l_A + g.l_T * g.l_T;
+  c.k2 = 2.0 * k;
+  c.negk = -k;
+  c.mWlt = c.mW * c.lt;
+  c.mWltlt = c.mWlt * c.lt;
+  c.mWglt = c.mW * c.grav * c.lt;
+  c.negmWlt = -c.mW * c.lt;
+  c.cW = p_.tyre.c_W;
+  c.dW = p_.tyre.d_W;
+  c.lift_off = p_.tyre.lift_off;
+  c.spring = &p_.strut.spring;
+  c.damper = &p_.strut.damper;
+  c.free_length = p_.strut.free_length;
+  c.fmodel = fr.model;
+  c.F_coul = fr.F_coul;
+  c.dF = fr.F_stat - fr.F_coul;
+  c.v_strib = fr.v_strib;
+  c.T_strib = fr.T_strib;
+  c.d_visc = fr.d_visc;
+  c.eps_window = fr.eps * (1.0 + 1e-6);
+  c.tau_stick = fr.tau_stick;
+  c.sigma0 = fr.sigma0;
+  c.sigma1 = fr.sigma1;
+  c.act_T = a.T;
+  c.act_2dT = 2.0 * a.d * a.T;
+  c.act_TT = a.T * a.T;
+  c.rate_max = a.rate_max;
+  for (int i = 0; i < N_SENSORS; ++i) {
+    const Sensor& sn = p_.sensors[i];
+    c.sens_T[i] = sn.T;
+    c.sens_2dT[i] = 2.0 * sn.d * sn.T;
+    c.sens_TT[i] = sn.T * sn.T;
+  }
+  c.mC = m_C_;
+  c.mCW = m_C_ + c.mW;
+  c.mCWg = c.mCW * c.grav;
 }
 
 namespace {
-// F_ext: the force on the friction element when it makes phi'' = phi_dd_req (stuck), i.e. minus
-// the friction force needed on top of the other strut forces.
-double held_force(const Forces& f, double phi_dd_req) { return -((phi_dd_req - f.a_phi) / f.b_phi - f.F_other); }
+InputsT<double> inputs_t(const Inputs& u) { return {u.z_R, u.z_R_dot, u.u_act}; }
+ForcesT<double> forces_t_of(const Forces& f) {
+  return {f.l_S, f.l_S_dot, f.F_R, f.tyre_compression, f.F_spring, f.F_damper, f.F_fric, f.F_act, f.F_S,
+          f.F_ext, f.z_C_ddot, f.phi_ddot, f.F_other, f.a_phi, f.b_phi, f.a_z, f.b_z};
+}
 }  // namespace
 
 Forces Model::forces(const State& x, const Inputs& u, const Mode& m) const {
-  const Geometry& g = p_.geometry;
-  const Friction& fr = p_.friction;
-  const double phi = x[X_PHI], phid = x[X_PHI_DOT];
-  const StrutGeometry sg = strut_geometry(g, phi);
-  const double s = sg.sin_phi, c = sg.cos_phi;
-  const double mC = m_C_, mW = p_.m_W, lt = g.l_Tstar, grav = p_.gravity;
-
-  Forces f;
-  f.l_S = sg.l_S;
-  f.l_S_dot = sg.dl * phid;
-  f.F_R = tyre_force(x, u, m.contact, s, c, &f.tyre_compression);
-  f.F_spring = p_.strut.spring.eval(p_.strut.free_length - sg.l_S);
-  f.F_damper = -p_.strut.damper.eval(f.l_S_dot);
-  f.F_act = (p_.actuator.T > 0) ? x[X_FACT] : u.u_act;
-  f.F_other = f.F_spring + f.F_damper + f.F_act;
-
-  // Lagrange: M [z'', phi''] = h, with h_phi = h_phi0 + dl * F_S (Q_phi of the strut is F_S dl_S/dphi).
-  const double det = mW * lt * lt * (mC + mW * c * c);
-  const double h_z = f.F_R - (mC + mW) * grav - mW * lt * c * phid * phid;
-  const double h_phi0 = s * lt * f.F_R - mW * grav * lt * s;
-  f.a_phi = ((mC + mW) * h_phi0 - mW * lt * s * h_z) / det;
-  f.b_phi = (mC + mW) * sg.dl / det;
-  f.a_z = (mW * lt * lt * h_z - mW * lt * s * h_phi0) / det;
-  f.b_z = -mW * lt * s * sg.dl / det;
-
-  // Force the friction element must supply so that l_S'' = -l_S'/tau_stick (the strut stays stuck,
-  // MODEL_NOTES item 6): l_S'' = dl phi'' + ddl phi'^2.
-  const double phi_dd_req = (-f.l_S_dot / fr.tau_stick - sg.ddl * phid * phid) / sg.dl;
-  f.F_ext = held_force(f, phi_dd_req);
-  apply_friction(f, x, m);
-  return f;
-}
-
-void Model::apply_friction(Forces& f, const State& x, const Mode& m) const {
-  const Friction& fr = p_.friction;
-  switch (fr.model) {
-    case FrictionModel::None:
-      f.F_fric = 0.0;
-      break;
-    case FrictionModel::CoulombViscous:
-    case FrictionModel::Stribeck:
-      f.F_fric = (m.friction == FrictionMode::Stick)
-                     ? -f.F_ext
-                     : slip_friction(fr, karnopp_level(fr, x, f.l_S_dot), m.slip_dir, f.l_S_dot);
-      break;
-    case FrictionModel::LuGre:
-      f.F_fric = lugre_friction(fr, x[X_FRIC], f.l_S_dot);
-      break;
-  }
-  f.F_S = f.F_other + f.F_fric;
-  f.phi_ddot = f.a_phi + f.b_phi * f.F_S;
-  f.z_C_ddot = f.a_z + f.b_z * f.F_S;
+  return to_forces(forces_t(c_, mass_of(c_), x.data(), inputs_t(u), from_mode(m)));
 }
 
 void Model::sensor_inputs(const State& x, const Forces& f, double* y) const {
@@ -213,68 +205,19 @@ void Model::sensor_inputs(const State& x, const Forces& f, double* y) const {
 }
 
 void Model::rhs(const State& x, const Inputs& u, const Mode& m, State& dx) const {
-  rhs_from(x, u, forces(x, u, m), dx);
+  const InputsT<double> in = inputs_t(u);
+  rhs_from_t(c_, x.data(), in, forces_t(c_, mass_of(c_), x.data(), in, from_mode(m)), dx.data());
 }
 
 void Model::rhs_from(const State& x, const Inputs& u, const Forces& f, State& dx) const {
-  const Friction& fr = p_.friction;
-  dx[X_ZC] = x[X_ZC_DOT];
-  dx[X_ZC_DOT] = f.z_C_ddot;
-  dx[X_PHI] = x[X_PHI_DOT];
-  dx[X_PHI_DOT] = f.phi_ddot;
-
-  const Actuator& a = p_.actuator;
-  if (a.T > 0) {
-    double Fdd = (u.u_act - x[X_FACT] - 2.0 * a.d * a.T * x[X_FACT_DOT]) / (a.T * a.T);
-    // Rate limit: the force slope cannot grow past rate_max.
-    if ((x[X_FACT_DOT] >= a.rate_max && Fdd > 0) || (x[X_FACT_DOT] <= -a.rate_max && Fdd < 0)) Fdd = 0.0;
-    dx[X_FACT] = x[X_FACT_DOT];
-    dx[X_FACT_DOT] = Fdd;
-  } else {
-    dx[X_FACT] = dx[X_FACT_DOT] = 0.0;
-  }
-
-  dx[X_FRIC] = friction_state_rate(fr, x[X_FRIC], f.l_S_dot);
-
-  double y[N_SENSORS];
-  sensor_inputs(x, f, y);
-  for (int i = 0; i < N_SENSORS; ++i) {
-    const Sensor& sn = p_.sensors[i];
-    const int k = X_S_ACC + 2 * i;
-    if (sn.T > 0) {
-      dx[k] = x[k + 1];
-      dx[k + 1] = (y[i] - x[k] - 2.0 * sn.d * sn.T * x[k + 1]) / (sn.T * sn.T);
-    } else {
-      dx[k] = dx[k + 1] = 0.0;
-    }
-  }
+  rhs_from_t(c_, x.data(), inputs_t(u), forces_t_of(f), dx.data());
 }
 
 Mode Model::select_mode(const State& x, const Inputs& u, Forces* out) const {
-  Mode m;  // contact and slip probe first: the friction-independent parts hold for every friction mode
-  Forces f = forces(x, u, m);
-  if (p_.tyre.lift_off && !(f.tyre_compression > 0.0 && f.F_R > 0.0)) {
-    m.contact = false;
-    f = forces(x, u, m);
-  }
-  const Friction& fr = p_.friction;
-  if (uses_karnopp(fr.model)) {
-    const double v = f.l_S_dot;
-    const double level = karnopp_level(fr, x, v);
-    // The window test allows a hair above eps so that CVODE's root at |v| = eps lands inside it.
-    if (std::abs(v) <= fr.eps * (1.0 + 1e-6)) {
-      if (std::abs(f.F_ext) <= level) {
-        m.friction = FrictionMode::Stick;
-      } else {
-        m.slip_dir = f.F_ext > 0 ? 1 : -1;  // breakaway in the direction of the applied force
-      }
-    } else {
-      m.slip_dir = v > 0 ? 1 : -1;
-    }
-    if (out) apply_friction(f, x, m);
-  }
-  if (out) *out = f;
-  return m;
+  ForcesT<double> f;
+  const ModeT<double> m = select_mode_t(c_, mass_of(c_), x.data(), inputs_t(u), f);
+  if (out) *out = to_forces(f);
+  return to_mode(m);
 }
 
 void Model::switch_functions(const State& x, const Inputs& u, const Mode& m, double* g) const {
@@ -290,11 +233,10 @@ void Model::switch_functions(const State& x, const Inputs& u, const Mode& m, dou
     }
   }
   if (p_.tyre.lift_off) {
-    double xi = 0.0;
-    const StrutGeometry sg = strut_geometry(p_.geometry, x[X_PHI]);
-    const double F_R = tyre_force(x, u, true, sg.sin_phi, sg.cos_phi, &xi);
+    bool contact = true;
+    const ForcesT<double> f = forces_base(c_, mass_of(c_), x.data(), inputs_t(u), contact, false);
     // Lift-off when the contact force falls to zero; touch-down when compression and force are both positive.
-    g[2] = m.contact ? F_R : std::min(xi, F_R);
+    g[2] = m.contact ? f.F_R : std::min(f.tyre_compression, f.F_R);
   }
 }
 

@@ -118,14 +118,22 @@ void PlantLoop::sample_sensor(int j, double t, long for_tick) {
   sens_ring_[j][ring_index(for_tick, sens_ring_[j].size())] = y;
 }
 
+bool PlantLoop::fixed_steps_for(double t0, double t1, long& n, double& h) const {
+  if (t1 <= t0) return false;
+  n = std::max(1L, static_cast<long>(std::ceil((t1 - t0) / opt_.dt - 1e-9)));
+  h = (t1 - t0) / static_cast<double>(n);
+  return true;
+}
+
 void PlantLoop::integrate(double t0, double t1) {
-  if (t1 <= t0) return;
   if (rk4_) {
-    const long n = std::max(1L, static_cast<long>(std::ceil((t1 - t0) / opt_.dt - 1e-9)));
-    const double h = (t1 - t0) / static_cast<double>(n);
+    long n;
+    double h;
+    if (!fixed_steps_for(t0, t1, n, h)) return;
     for (long i = 0; i < n; ++i) mode_ = rk4_->step(x_, t0 + static_cast<double>(i) * h, h, in_.u_act);
     fixed_steps_ += n;
   } else {
+    if (t1 <= t0) return;
     cvode_->advance(t1, x_);
     mode_ = cvode_->mode();
   }
@@ -149,7 +157,7 @@ bool PlantLoop::check_state(double t) {
   return false;
 }
 
-void PlantLoop::tick(double F_cmd) {
+void PlantLoop::begin_tick(double F_cmd) {
   if (ended_) throw std::logic_error("the plant has ended (" + reason_ + "); no further ticks");
   if (!std::isfinite(F_cmd)) throw std::invalid_argument("force command is not finite: " + fmt(F_cmd));
   const double t_next = static_cast<double>(k_ + 1) * opt_.Ts;
@@ -158,56 +166,56 @@ void PlantLoop::tick(double F_cmd) {
                             fmt(t_next) + " s");
   const double fmax = model_.params().actuator.force_max;
   cmd_ring_[ring_index(k_, cmd_ring_.size())] = std::clamp(F_cmd, -fmax, fmax);  // the drive saturates
-
-  auto apply_command = [&](double t) {
-    const double u = command_for_tick(k_ - act_delay_ticks_);
-    if (u == in_.u_act) return;
-    in_.u_act = u;
-    if (cvode_) cvode_->reset(t, x_, u);  // input jump: restart the multistep method
-  };
-  const double tk = t();
-  try {
-    if (act_offset_ == 0.0) apply_command(tk);
-    double t_prev = tk;
-    for (const Event& e : events_) {
-      const double t_ev = (e.offset >= opt_.Ts * (1 - 1e-12)) ? t_next : tk + e.offset;
-      integrate(t_prev, t_ev);
-      if (!check_state(t_ev)) return;
-      for (int j = 0; j < N_SENSORS; ++j)
-        if (e.sensors & (1 << j)) sample_sensor(j, t_ev, k_ + 1 + sens_delay_ticks_[j]);
-      if (e.actuator) apply_command(t_ev);
-      t_prev = t_ev;
-    }
-    integrate(t_prev, t_next);
-    if (!check_state(t_next)) return;
-  } catch (const std::runtime_error& err) {  // solver failure: the run ends, saying why
-    ended_ = true;
-    reason_ = std::string("diverged at t = ") + fmt(tk) + " s: " + err.what();
-    return;
-  }
-  ++k_;
-  for (int j = 0; j < N_SENSORS; ++j) current_[j] = sens_ring_[j][ring_index(k_, sens_ring_[j].size())];
+  tk_ = t();
+  t_next_ = t_next;
+  t_prev_ = tk_;
 }
 
-template <class Step>
-void quiet_road(PlantLoop& loop, Step&& step, double settle, SimRecord& rec) {
-  // Hold the road still and let the closed loop run on: the chassis speed's envelope says whether
-  // the rig comes to rest, decays, holds a limit cycle or grows (verdict.hpp).
-  loop.hold_road();
-  const double t0 = loop.t();
-  QuietJudge judge(loop.options().Ts, settle);
-  const long n = std::lround(settle / loop.options().Ts);
-  for (long k = 0; k < n; ++k) {
-    if (!step()) break;
-    if (!judge.add(loop.state()[X_ZC_DOT], loop.forces().F_act)) break;
+void PlantLoop::apply_command(double t) {
+  const double u = command_for_tick(k_ - act_delay_ticks_);
+  if (u == in_.u_act) return;
+  in_.u_act = u;
+  if (cvode_) cvode_->reset(t, x_, u);  // input jump: restart the multistep method
+}
+
+void PlantLoop::start_tick() {
+  if (act_offset_ == 0.0) apply_command(tk_);
+}
+
+double PlantLoop::segment_end(size_t s) const {
+  if (s == events_.size()) return t_next_;
+  const double off = events_[s].offset;
+  return (off >= opt_.Ts * (1 - 1e-12)) ? t_next_ : tk_ + off;
+}
+
+bool PlantLoop::end_segment(size_t s) {
+  const double t_ev = segment_end(s);
+  if (!check_state(t_ev)) return false;
+  if (s == events_.size()) {
+    ++k_;
+    for (int j = 0; j < N_SENSORS; ++j) current_[j] = sens_ring_[j][ring_index(k_, sens_ring_[j].size())];
+    return true;
   }
-  rec.t_quiet = loop.t() - t0;
-  const Verdict v = judge.verdict();
-  rec.verdict = v.kind;
-  rec.decay_rate = v.decay_rate;
-  rec.cycle_amplitude = v.cycle_amplitude;
-  rec.cycle_force = v.cycle_force;
-  rec.cycle_frequency = v.cycle_frequency;
+  const Event& e = events_[s];
+  for (int j = 0; j < N_SENSORS; ++j)
+    if (e.sensors & (1 << j)) sample_sensor(j, t_ev, k_ + 1 + sens_delay_ticks_[j]);
+  if (e.actuator) apply_command(t_ev);
+  t_prev_ = t_ev;
+  return true;
+}
+
+void PlantLoop::tick(double F_cmd) {
+  begin_tick(F_cmd);
+  try {
+    start_tick();
+    for (size_t s = 0; s <= events_.size(); ++s) {
+      integrate(t_prev_, segment_end(s));
+      if (!end_segment(s)) return;
+    }
+  } catch (const std::runtime_error& err) {  // solver failure: the run ends, saying why
+    ended_ = true;
+    reason_ = std::string("diverged at t = ") + fmt(tk_) + " s: " + err.what();
+  }
 }
 
 namespace {
@@ -223,12 +231,12 @@ const std::vector<std::string>& signal_names() {
   return names;
 }
 
-SimRecord simulate(const Params& p, double m_C, const Road& road, const Controller* controller, double t_end,
-                   const LoopOptions& opt, int record_every, double settle) {
-  PlantLoop loop(p, m_C, road, opt);
+Run::Run(const Params& p, double m_C, const Road& road, const Controller* controller, double t_end,
+         const LoopOptions& opt, int record_every, double settle)
+    : loop_(p, m_C, road, opt), l_Tstar_(p.geometry.l_Tstar), settle_(settle) {
   if (!(t_end > 0) || !std::isfinite(t_end)) throw std::invalid_argument("t_end = " + fmt(t_end) + " s must be > 0");
-  const long N = std::lround(t_end / opt.Ts);
-  if (N < 1 || std::abs(static_cast<double>(N) * opt.Ts - t_end) > 1e-6 * opt.Ts)
+  N_ = std::lround(t_end / opt.Ts);
+  if (N_ < 1 || std::abs(static_cast<double>(N_) * opt.Ts - t_end) > 1e-6 * opt.Ts)
     throw std::invalid_argument("t_end = " + fmt(t_end) + " s must be a whole number of sample times Ts = " + fmt(opt.Ts) + " s");
   if (road.t0 > 1e-12 || road.t_end() < t_end - 1e-9 * opt.Ts)
     throw std::invalid_argument("the road covers t = " + fmt(road.t0) + ".." + fmt(road.t_end()) +
@@ -236,69 +244,126 @@ SimRecord simulate(const Params& p, double m_C, const Road& road, const Controll
   if (record_every < 0) throw std::invalid_argument("record_every must be >= 0 (0: summary metrics only)");
   if (!(settle >= 0) || !std::isfinite(settle)) throw std::invalid_argument("settle = " + fmt(settle) + " s must be >= 0");
   if (settle > 0) (void)QuietJudge(opt.Ts, settle);  // a quiet time too short for the verdict: refused up front
-  const bool keep = record_every > 0;
-  const long every = keep ? record_every : 1;
-  std::unique_ptr<Controller> ctrl = controller ? controller->clone() : nullptr;
-  if (ctrl) ctrl->reset();
+  keep_ = record_every > 0;
+  every_ = keep_ ? record_every : 1;
+  ctrl_ = controller ? controller->clone() : nullptr;
+  if (ctrl_) ctrl_->reset();
+  rec_.names = signal_names();
+  rec_.signals.assign(kNumSignals, {});
+  if (keep_)
+    for (auto& sig : rec_.signals) sig.reserve(static_cast<size_t>(N_ / every_ + 2));
+  sample(keep_);
+}
 
-  SimRecord rec;
-  rec.names = signal_names();
-  rec.signals.assign(kNumSignals, {});
-  if (keep)
-    for (auto& s : rec.signals) s.reserve(static_cast<size_t>(N / every + 2));
-  const Trim& tr = loop.model().trim();
-  double u_prev = 0.0;
-  double s_acc = 0, s_tr = 0, s_ty = 0, s_z = 0;
-  // Metrics see every tick; only the stored signals are thinned by record_every.
-  auto sample = [&](bool store) {
-    const State& x = loop.state();
-    Mode m;
-    const Forces f = loop.forces(&m);
-    s_acc += f.z_C_ddot * f.z_C_ddot;
-    s_tr += (f.l_S - tr.l_S0) * (f.l_S - tr.l_S0);
-    s_ty += (f.F_R - tr.F_R0) * (f.F_R - tr.F_R0);
-    s_z += (x[X_ZC] - tr.z_C0) * (x[X_ZC] - tr.z_C0);
-    rec.max_abs_F_act = std::max(rec.max_abs_F_act, std::abs(f.F_act));
-    rec.max_abs_travel = std::max(rec.max_abs_travel, std::abs(f.l_S - tr.l_S0));
-    if (!store) return;
-    const Inputs& in = loop.inputs();
-    const SensorVector& y = loop.sensors();
-    const double zW = x[X_ZC] - p.geometry.l_Tstar * std::cos(x[X_PHI]);
-    const double v[kNumSignals] = {loop.t(), x[X_ZC], x[X_ZC_DOT], x[X_PHI], x[X_PHI_DOT], f.z_C_ddot, f.phi_ddot,
-                                   f.l_S, f.l_S - tr.l_S0, f.F_act, u_prev, f.F_R, f.F_R - tr.F_R0, f.F_spring,
-                                   f.F_damper, f.F_fric, f.F_S, in.z_R, zW, y[0], y[1], y[2],
-                                   m.friction == FrictionMode::Stick ? 1.0 : 0.0, m.contact ? 1.0 : 0.0, x[X_FRIC]};
-    for (size_t i = 0; i < kNumSignals; ++i) rec.signals[i].push_back(v[i]);
-  };
-  auto step = [&]() {
-    const SensorVector y = loop.sensors();
-    loop.tick(u_prev);
-    if (loop.ended()) return false;
-    u_prev = ctrl ? ctrl->update(y) : 0.0;
-    return true;
-  };
-  sample(keep);
-  for (long k = 0; k < N && step(); ++k) sample(keep && ((k + 1) % every == 0 || k + 1 == N));
-  const long n_samples = loop.k() + 1;
-  rec.t_end = loop.t();
-  rec.rms_acc = std::sqrt(s_acc / static_cast<double>(n_samples));
-  rec.rms_travel = std::sqrt(s_tr / static_cast<double>(n_samples));
-  rec.rms_tyre = std::sqrt(s_ty / static_cast<double>(n_samples));
-  rec.rms_z_C = std::sqrt(s_z / static_cast<double>(n_samples));
-  if (!loop.ended() && settle > 0) quiet_road(loop, step, settle, rec);
-  if (loop.ended()) {
-    rec.ended = "diverged";
-    rec.reason = loop.reason();
-    rec.verdict = "diverged";
+// Metrics see every tick; only the stored signals are thinned by record_every.
+void Run::sample(bool store) {
+  const State& x = loop_.state();
+  const Trim& tr = loop_.model().trim();
+  Mode m;
+  const Forces f = loop_.forces(&m);
+  s_acc_ += f.z_C_ddot * f.z_C_ddot;
+  s_tr_ += (f.l_S - tr.l_S0) * (f.l_S - tr.l_S0);
+  s_ty_ += (f.F_R - tr.F_R0) * (f.F_R - tr.F_R0);
+  s_z_ += (x[X_ZC] - tr.z_C0) * (x[X_ZC] - tr.z_C0);
+  rec_.max_abs_F_act = std::max(rec_.max_abs_F_act, std::abs(f.F_act));
+  rec_.max_abs_travel = std::max(rec_.max_abs_travel, std::abs(f.l_S - tr.l_S0));
+  if (!store) return;
+  const Inputs& in = loop_.inputs();
+  const SensorVector& y = loop_.sensors();
+  const double zW = x[X_ZC] - l_Tstar_ * std::cos(x[X_PHI]);
+  const double v[kNumSignals] = {loop_.t(), x[X_ZC], x[X_ZC_DOT], x[X_PHI], x[X_PHI_DOT], f.z_C_ddot, f.phi_ddot,
+                                 f.l_S, f.l_S - tr.l_S0, f.F_act, u_prev_, f.F_R, f.F_R - tr.F_R0, f.F_spring,
+                                 f.F_damper, f.F_fric, f.F_S, in.z_R, zW, y[0], y[1], y[2],
+                                 m.friction == FrictionMode::Stick ? 1.0 : 0.0, m.contact ? 1.0 : 0.0, x[X_FRIC]};
+  for (size_t i = 0; i < kNumSignals; ++i) rec_.signals[i].push_back(v[i]);
+}
+
+void Run::after_tick() {
+  if (loop_.ended()) {
+    if (phase_ == Phase::Main) end_main();
+    else end_quiet();
+    phase_ = Phase::Done;
+    return;
+  }
+  u_prev_ = ctrl_ ? ctrl_->update(y_) : 0.0;
+  if (phase_ == Phase::Main) {
+    ++k_;
+    sample(keep_ && (k_ % every_ == 0 || k_ == N_));
+    if (k_ < N_) return;
+    end_main();
+    if (settle_ > 0) {
+      start_quiet();
+    } else {
+      phase_ = Phase::Done;
+    }
+    return;
+  }
+  // The quiet road: the chassis speed's envelope says whether the rig comes to rest, decays, holds
+  // a limit cycle or grows (verdict.hpp).
+  if (!judge_->add(loop_.state()[X_ZC_DOT], loop_.forces().F_act) || ++kq_ >= n_quiet_) {
+    end_quiet();
+    phase_ = Phase::Done;
+  }
+}
+
+void Run::end_main() {
+  const double n_samples = static_cast<double>(loop_.k() + 1);
+  rec_.t_end = loop_.t();
+  rec_.rms_acc = std::sqrt(s_acc_ / n_samples);
+  rec_.rms_travel = std::sqrt(s_tr_ / n_samples);
+  rec_.rms_tyre = std::sqrt(s_ty_ / n_samples);
+  rec_.rms_z_C = std::sqrt(s_z_ / n_samples);
+}
+
+void Run::start_quiet() {
+  // Hold the road still and let the closed loop run on.
+  loop_.hold_road();
+  t_quiet0_ = loop_.t();
+  judge_.emplace(loop_.options().Ts, settle_);
+  n_quiet_ = std::lround(settle_ / loop_.options().Ts);
+  kq_ = 0;
+  phase_ = Phase::Quiet;
+  if (n_quiet_ <= 0) {
+    end_quiet();
+    phase_ = Phase::Done;
+  }
+}
+
+void Run::end_quiet() {
+  rec_.t_quiet = loop_.t() - t_quiet0_;
+  const Verdict v = judge_->verdict();
+  rec_.verdict = v.kind;
+  rec_.decay_rate = v.decay_rate;
+  rec_.cycle_amplitude = v.cycle_amplitude;
+  rec_.cycle_force = v.cycle_force;
+  rec_.cycle_frequency = v.cycle_frequency;
+}
+
+SimRecord Run::finish() {
+  if (loop_.ended()) {
+    rec_.ended = "diverged";
+    rec_.reason = loop_.reason();
+    rec_.verdict = "diverged";
   }
   // stable: neither a sustained (or growing) oscillation nor a divergence
-  rec.stable = !loop.ended() && (settle <= 0 || rec.verdict == "settled" || rec.verdict == "decaying");
-  rec.fixed_steps = loop.fixed_steps();
-  const CvodeStats cv = loop.solver_stats();
-  rec.cvode_steps = cv.steps;
-  rec.cvode_rhs_evals = cv.rhs_evals;
-  rec.cvode_roots = cv.roots;
-  return rec;
+  rec_.stable = !loop_.ended() && (settle_ <= 0 || rec_.verdict == "settled" || rec_.verdict == "decaying");
+  rec_.fixed_steps = loop_.fixed_steps();
+  const CvodeStats cv = loop_.solver_stats();
+  rec_.cvode_steps = cv.steps;
+  rec_.cvode_rhs_evals = cv.rhs_evals;
+  rec_.cvode_roots = cv.roots;
+  return std::move(rec_);
+}
+
+SimRecord simulate(const Params& p, double m_C, const Road& road, const Controller* controller, double t_end,
+                   const LoopOptions& opt, int record_every, double settle) {
+  Run run(p, m_C, road, controller, t_end, opt, record_every, settle);
+  while (!run.done()) {
+    run.before_tick();
+    run.loop().tick(run.command());
+    run.after_tick();
+  }
+  return run.finish();
 }
 
 }  // namespace qcar

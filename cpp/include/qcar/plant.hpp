@@ -69,11 +69,33 @@ struct Trim {
   double m_C, phi0, l_S0, F_S0, z_C0, F_R0, z_W0;
 };
 
+// The parameters as the right-hand side uses them (products it would otherwise form at every
+// evaluation, in the order it forms them, so the values are the same).
+struct ModelConstants {
+  double mW, grav, lt;                   // m_W, g, l*
+  double l2, k2, negk;                   // l_A^2 + l_T^2, 2 l_A l_T, -l_A l_T
+  double mWlt, mWltlt, mWglt, negmWlt;   // m_W l*, m_W l* l*, m_W g l*, (-m_W) l*
+  double cW, dW;
+  bool lift_off;
+  const Characteristic* spring;          // the model's own (prepared) characteristics
+  const Characteristic* damper;
+  double free_length;
+  FrictionModel fmodel;
+  double F_coul, dF, v_strib, T_strib, d_visc, eps_window, tau_stick, sigma0, sigma1;  // dF = F_stat - F_coul
+  double act_T, act_2dT, act_TT, rate_max;  // T, 2 d T, T T
+  double sens_T[N_SENSORS], sens_2dT[N_SENSORS], sens_TT[N_SENSORS];
+  double mC, mCW, mCWg;                  // this model's m_C, m_C + m_W, (m_C + m_W) g
+};
+
 class Model {
  public:
   Model(const Params& p, double m_C);  // p must have a calibrated strut.free_length
+  // The constants point into the model's own parameters: copies rebuild them.
+  Model(const Model& o);
+  Model& operator=(const Model&) = delete;
 
   const Params& params() const { return p_; }
+  const ModelConstants& constants() const { return c_; }
   double m_C() const { return m_C_; }
   const Trim& trim() const { return trim_; }
 
@@ -100,11 +122,11 @@ class Model {
   void sensor_inputs(const State& x, const Forces& f, double* y) const;
 
  private:
-  double tyre_force(const State& x, const Inputs& u, bool contact, double s, double c, double* compression) const;
-  void apply_friction(Forces& f, const State& x, const Mode& m) const;
+  void build_constants();
   Params p_;
   double m_C_;
   Trim trim_;
+  ModelConstants c_;
 };
 
 // Static equilibrium (rest, no friction) for chassis mass m_C; throws std::invalid_argument

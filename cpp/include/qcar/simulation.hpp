@@ -8,6 +8,7 @@
 #include <cmath>
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <random>
 #include <string>
 #include <utility>
@@ -77,6 +78,17 @@ class PlantLoop {
     bool actuator;      // the delayed command reaches the actuator here
     int sensors;        // bit j set: sensor j is sampled here
   };
+  // tick() in stages, so that a batch can step several loops' fixed steppers at once (LaneGroup):
+  // begin_tick, then for each segment s <= events_.size(): the state integrated from t_prev_ to
+  // segment_end(s), then end_segment(s) (false: the run ended).
+  friend class LaneGroup;
+  void begin_tick(double F_cmd);
+  void start_tick();
+  double segment_end(size_t s) const;
+  bool end_segment(size_t s);
+  void apply_command(double t);
+  // Fixed-stepper steps over [t0, t1]: false when the interval is empty.
+  bool fixed_steps_for(double t0, double t1, long& n, double& h) const;
   void integrate(double t0, double t1);
   void sample_sensor(int j, double t, long for_tick);
   bool check_state(double t);
@@ -89,6 +101,7 @@ class PlantLoop {
   Inputs in_;
   Mode mode_;
   long k_ = 0;
+  double tk_ = 0.0, t_next_ = 0.0, t_prev_ = 0.0;  // the tick under way: t_k, t_{k+1}, last event
   long fixed_steps_ = 0;
   bool ended_ = false;
   std::string reason_;
@@ -150,5 +163,41 @@ const std::vector<std::string>& signal_names();
 
 SimRecord simulate(const Params& p, double m_C, const Road& road, const Controller* controller, double t_end,
                    const LoopOptions& opt, int record_every = 1, double settle = 0.0);
+
+// simulate() as a sequence of ticks, so that a batch can step several runs side by side: while
+// !done(): before_tick(), loop().tick(command()) (or its stages), after_tick(); then finish().
+// The constructor checks the arguments as simulate() does (std::invalid_argument).
+class Run {
+ public:
+  Run(const Params& p, double m_C, const Road& road, const Controller* controller, double t_end,
+      const LoopOptions& opt, int record_every, double settle);
+  bool done() const { return phase_ == Phase::Done; }
+  PlantLoop& loop() { return loop_; }
+  void before_tick() { y_ = loop_.sensors(); }
+  double command() const { return u_prev_; }  // force command for the next tick [N]
+  void after_tick();
+  SimRecord finish();  // the record, once done()
+
+ private:
+  enum class Phase { Main, Quiet, Done };
+  void sample(bool store);
+  void end_main();
+  void start_quiet();
+  void end_quiet();
+
+  PlantLoop loop_;
+  double l_Tstar_, settle_;
+  long N_ = 0, every_ = 1, k_ = 0;
+  bool keep_ = false;
+  std::unique_ptr<Controller> ctrl_;
+  SimRecord rec_;
+  SensorVector y_{};
+  double u_prev_ = 0.0;
+  double s_acc_ = 0, s_tr_ = 0, s_ty_ = 0, s_z_ = 0;
+  std::optional<QuietJudge> judge_;
+  long n_quiet_ = 0, kq_ = 0;
+  double t_quiet0_ = 0.0;
+  Phase phase_ = Phase::Main;
+};
 
 }  // namespace qcar

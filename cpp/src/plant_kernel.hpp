@@ -1,0 +1,284 @@
+// The plant's right-hand side, mode selection and RK4 step, written once for any lane type V
+// (lane_math.hpp): V = double is Model's and the fixed stepper's, a 4-wide V steps four cases of a
+// batch at once. The discrete mode is per lane (masks: stick/slip, its direction, contact), the
+// model's options are the same for every lane (plain branches). Expressions keep Model's original
+// order of operations, so V = double gives what the model always computed (up to sin/cos/exp,
+// lane_math.hpp), and every lane gives what V = double gives.
+//
+// Private header, anonymous namespace: see lane_math.hpp.
+#pragma once
+#include "lane_math.hpp"
+#include "qcar/plant.hpp"
+#include "qcar/road.hpp"
+
+namespace qcar {
+namespace {
+
+template <class V>
+struct ForcesT {
+  V l_S, l_S_dot, F_R, tyre_compression, F_spring, F_damper, F_fric, F_act, F_S, F_ext, z_C_ddot, phi_ddot, F_other,
+      a_phi, b_phi, a_z, b_z;
+};
+
+template <class V>
+struct ModeT {
+  MaskOf<V> stick;  // friction stuck
+  V dir;            // sliding direction, +-1
+  MaskOf<V> contact;
+};
+
+template <class V>
+struct InputsT {
+  V z_R, z_R_dot, u_act;
+};
+
+// The mass-dependent constants of each lane.
+template <class V>
+struct MassT {
+  V mC, mCW, mCWg;  // m_C, m_C + m_W, (m_C + m_W) g
+};
+
+template <class V>
+V characteristic(const Characteristic& ch, const V& xq) {
+  if (!ch.tabulated()) return ch.slope * xq;
+  V out = xq;
+  for (int i = 0; i < LaneTraits<V>::N; ++i) set_lane(out, i, ch.eval(lane(xq, i)));
+  return out;
+}
+
+// Eq. (8)'s steady static/Stribeck level.
+template <class V>
+V stribeck_level_t(const ModelConstants& c, const V& v) {
+  return c.F_coul + c.dF * qexp((-vabs(v)) / c.v_strib);
+}
+
+template <class V>
+V karnopp_level_t(const ModelConstants& c, const V* x, const V& v) {
+  if (c.fmodel == FrictionModel::CoulombViscous) return V(c.F_coul);
+  return c.T_strib > 0 ? x[X_FRIC] : stribeck_level_t(c, v);
+}
+
+template <class V>
+V lugre_zdot_t(const ModelConstants& c, const V& z, const V& v) {
+  const V r = v / c.v_strib;
+  const V g = c.F_coul + c.dF * qexp((-r) * r);
+  return v - ((c.sigma0 * vabs(v)) * z) / g;
+}
+
+// Everything but the friction force. decide_contact: the contact comes from the tyre (and is
+// returned in contact), else it is the given one.
+template <class V>
+ForcesT<V> forces_base(const ModelConstants& c, const MassT<V>& m, const V* x, const InputsT<V>& u,
+                       MaskOf<V>& contact, bool decide_contact) {
+  const V phi = x[X_PHI], phid = x[X_PHI_DOT];
+  V s, co;
+  qsincos(phi, s, co);
+  const V l = vsqrt(c.l2 + c.k2 * co);
+  const V dl = (c.negk * s) / l;               // d l_S / d phi
+  const V ddl = ((c.negk * co) - dl * dl) / l;  // from l^2 = ... : l l'' + l'^2 = -k cos phi
+
+  ForcesT<V> f;
+  f.l_S = l;
+  f.l_S_dot = dl * phid;
+  const V xi = u.z_R - (x[X_ZC] - c.lt * co);  // tyre compression
+  const V xi_dot = u.z_R_dot - (x[X_ZC_DOT] + (c.lt * s) * phid);
+  f.tyre_compression = xi;
+  const V F = c.cW * xi + c.dW * xi_dot;
+  if (c.lift_off) {
+    if (decide_contact) contact = land(xi > 0.0, F > 0.0);  // the tyre cannot pull
+    f.F_R = select(contact, F, V(0.0));
+  } else {
+    if (decide_contact) contact = MaskOf<V>(true);
+    f.F_R = F;
+  }
+  f.F_spring = characteristic(*c.spring, c.free_length - l);
+  f.F_damper = -characteristic(*c.damper, f.l_S_dot);
+  f.F_act = c.act_T > 0 ? x[X_FACT] : u.u_act;
+  f.F_other = (f.F_spring + f.F_damper) + f.F_act;
+
+  // Lagrange: M [z'', phi''] = h, with h_phi = h_phi0 + dl * F_S (Q_phi of the strut is F_S dl_S/dphi).
+  const V det = c.mWltlt * (m.mC + (c.mW * co) * co);
+  const V h_z = (f.F_R - m.mCWg) - ((c.mWlt * co) * phid) * phid;
+  const V h_phi0 = (s * c.lt) * f.F_R - c.mWglt * s;
+  f.a_phi = (m.mCW * h_phi0 - (c.mWlt * s) * h_z) / det;
+  f.b_phi = (m.mCW * dl) / det;
+  f.a_z = (c.mWltlt * h_z - (c.mWlt * s) * h_phi0) / det;
+  f.b_z = ((c.negmWlt * s) * dl) / det;
+
+  // Force the friction element must supply so that l_S'' = -l_S'/tau_stick (the strut stays stuck):
+  // l_S'' = dl phi'' + ddl phi'^2; F_ext is minus the friction force needed on top of F_other.
+  const V phi_dd_req = ((-f.l_S_dot) / c.tau_stick - (ddl * phid) * phid) / dl;
+  f.F_ext = -((phi_dd_req - f.a_phi) / f.b_phi - f.F_other);
+  return f;
+}
+
+template <class V>
+void apply_friction_t(const ModelConstants& c, ForcesT<V>& f, const V* x, const ModeT<V>& m) {
+  switch (c.fmodel) {
+    case FrictionModel::None:
+      f.F_fric = V(0.0);
+      break;
+    case FrictionModel::CoulombViscous:
+    case FrictionModel::Stribeck: {
+      // sliding branch of eq. (8): -level * dir - d_visc * v
+      const bool all_stuck = all(m.stick);
+      const V slip = all_stuck ? V(0.0) : (-karnopp_level_t(c, x, f.l_S_dot)) * m.dir - c.d_visc * f.l_S_dot;
+      f.F_fric = select(m.stick, -f.F_ext, slip);
+      break;
+    }
+    case FrictionModel::LuGre:
+      f.F_fric = -((c.sigma0 * x[X_FRIC] + c.sigma1 * lugre_zdot_t(c, x[X_FRIC], f.l_S_dot)) + c.d_visc * f.l_S_dot);
+      break;
+  }
+  f.F_S = f.F_other + f.F_fric;
+  f.phi_ddot = f.a_phi + f.b_phi * f.F_S;
+  f.z_C_ddot = f.a_z + f.b_z * f.F_S;
+}
+
+template <class V>
+ForcesT<V> forces_t(const ModelConstants& c, const MassT<V>& mass, const V* x, const InputsT<V>& u,
+                    const ModeT<V>& m) {
+  MaskOf<V> contact = m.contact;
+  ForcesT<V> f = forces_base(c, mass, x, u, contact, false);
+  apply_friction_t(c, f, x, m);
+  return f;
+}
+
+// The mode at x (eq. 8 stick test with window eps; tyre contact from compression and force) and the
+// forces in it.
+template <class V>
+ModeT<V> select_mode_t(const ModelConstants& c, const MassT<V>& mass, const V* x, const InputsT<V>& u,
+                       ForcesT<V>& f) {
+  ModeT<V> m;
+  m.stick = MaskOf<V>(false);
+  m.dir = V(1.0);
+  f = forces_base(c, mass, x, u, m.contact, true);
+  if (c.fmodel == FrictionModel::CoulombViscous || c.fmodel == FrictionModel::Stribeck) {
+    const V v = f.l_S_dot;
+    const V level = karnopp_level_t(c, x, v);
+    // The window allows a hair above eps so that CVODE's root at |v| = eps lands inside it.
+    const MaskOf<V> window = vabs(v) <= c.eps_window;
+    const MaskOf<V> held = vabs(f.F_ext) <= level;
+    m.stick = land(window, held);
+    // breakaway in the direction of the applied force; outside the window, the sliding direction
+    const V push = select(f.F_ext > 0.0, V(1.0), V(-1.0));
+    const V slide = select(v > 0.0, V(1.0), V(-1.0));
+    m.dir = select(window, select(held, V(1.0), push), slide);
+  }
+  apply_friction_t(c, f, x, m);
+  return m;
+}
+
+template <class V>
+void rhs_from_t(const ModelConstants& c, const V* x, const InputsT<V>& u, const ForcesT<V>& f, V* dx) {
+  dx[X_ZC] = x[X_ZC_DOT];
+  dx[X_ZC_DOT] = f.z_C_ddot;
+  dx[X_PHI] = x[X_PHI_DOT];
+  dx[X_PHI_DOT] = f.phi_ddot;
+  if (c.act_T > 0) {
+    V Fdd = ((u.u_act - x[X_FACT]) - c.act_2dT * x[X_FACT_DOT]) / c.act_TT;
+    // Rate limit: the force slope cannot grow past rate_max.
+    const V r = x[X_FACT_DOT];
+    Fdd = select(lor(land(r >= c.rate_max, Fdd > 0.0), land(r <= -c.rate_max, Fdd < 0.0)), V(0.0), Fdd);
+    dx[X_FACT] = r;
+    dx[X_FACT_DOT] = Fdd;
+  } else {
+    dx[X_FACT] = dx[X_FACT_DOT] = V(0.0);
+  }
+  switch (c.fmodel) {
+    case FrictionModel::Stribeck:
+      dx[X_FRIC] = c.T_strib > 0 ? (stribeck_level_t(c, f.l_S_dot) - x[X_FRIC]) / c.T_strib : V(0.0);
+      break;
+    case FrictionModel::LuGre:
+      dx[X_FRIC] = lugre_zdot_t(c, x[X_FRIC], f.l_S_dot);
+      break;
+    default:
+      dx[X_FRIC] = V(0.0);
+  }
+  const V y[N_SENSORS] = {f.z_C_ddot, x[X_PHI], x[X_ZC_DOT]};  // Model::sensor_inputs
+  for (int i = 0; i < N_SENSORS; ++i) {
+    const int k = X_S_ACC + 2 * i;
+    if (c.sens_T[i] > 0) {
+      dx[k] = x[k + 1];
+      dx[k + 1] = ((y[i] - x[k]) - c.sens_2dT[i] * x[k + 1]) / c.sens_TT[i];
+    } else {
+      dx[k] = dx[k + 1] = V(0.0);
+    }
+  }
+}
+
+template <class V>
+InputsT<V> road_inputs(const Road* const* roads, const V& t, const V& u_act) {
+  InputsT<V> in{t, t, u_act};
+  for (int i = 0; i < LaneTraits<V>::N; ++i) {
+    double z, zd;
+    roads[i]->eval(lane(t, i), z, zd);
+    set_lane(in.z_R, i, z);
+    set_lane(in.z_R_dot, i, zd);
+  }
+  return in;
+}
+
+// One classic RK4 step of size h from t in the mode selected at its start (returned).
+template <class V>
+ModeT<V> rk4_step_t(const ModelConstants& c, const MassT<V>& mass, const Road* const* roads, V* x, const V& t,
+                    const V& h, const V& u_act) {
+  const InputsT<V> in0 = road_inputs(roads, t, u_act);
+  const InputsT<V> inh = road_inputs(roads, t + 0.5 * h, u_act);
+  const InputsT<V> in1 = road_inputs(roads, t + h, u_act);
+  V k1[N_STATES], k2[N_STATES], k3[N_STATES], k4[N_STATES], xs[N_STATES];
+  ForcesT<V> f;
+  const ModeT<V> m = select_mode_t(c, mass, x, in0, f);
+  rhs_from_t(c, x, in0, f, k1);
+  const V hh = 0.5 * h;
+  for (int i = 0; i < N_STATES; ++i) xs[i] = x[i] + hh * k1[i];
+  rhs_from_t(c, xs, inh, forces_t(c, mass, xs, inh, m), k2);
+  for (int i = 0; i < N_STATES; ++i) xs[i] = x[i] + hh * k2[i];
+  rhs_from_t(c, xs, inh, forces_t(c, mass, xs, inh, m), k3);
+  for (int i = 0; i < N_STATES; ++i) xs[i] = x[i] + h * k3[i];
+  rhs_from_t(c, xs, in1, forces_t(c, mass, xs, in1, m), k4);
+  const V h6 = h / 6.0;
+  for (int i = 0; i < N_STATES; ++i) x[i] = x[i] + h6 * (((k1[i] + 2.0 * k2[i]) + 2.0 * k3[i]) + k4[i]);
+  // The rate limit holds the slope at its bound; a step may overshoot it by O(h).
+  x[X_FACT_DOT] = select(x[X_FACT_DOT] > c.rate_max, V(c.rate_max), x[X_FACT_DOT]);
+  x[X_FACT_DOT] = select(x[X_FACT_DOT] < -c.rate_max, V(-c.rate_max), x[X_FACT_DOT]);
+  return m;
+}
+
+inline MassT<double> mass_of(const ModelConstants& c) { return {c.mC, c.mCW, c.mCWg}; }
+
+inline Mode to_mode(const ModeT<double>& m) {
+  Mode out;
+  out.friction = m.stick ? FrictionMode::Stick : FrictionMode::Slip;
+  out.slip_dir = m.dir > 0 ? 1 : -1;
+  out.contact = m.contact;
+  return out;
+}
+inline ModeT<double> from_mode(const Mode& m) {
+  return {m.friction == FrictionMode::Stick, m.slip_dir > 0 ? 1.0 : -1.0, m.contact};
+}
+
+inline Forces to_forces(const ForcesT<double>& f) {
+  Forces o;
+  o.l_S = f.l_S;
+  o.l_S_dot = f.l_S_dot;
+  o.F_R = f.F_R;
+  o.tyre_compression = f.tyre_compression;
+  o.F_spring = f.F_spring;
+  o.F_damper = f.F_damper;
+  o.F_fric = f.F_fric;
+  o.F_act = f.F_act;
+  o.F_S = f.F_S;
+  o.F_ext = f.F_ext;
+  o.z_C_ddot = f.z_C_ddot;
+  o.phi_ddot = f.phi_ddot;
+  o.F_other = f.F_other;
+  o.a_phi = f.a_phi;
+  o.b_phi = f.b_phi;
+  o.a_z = f.a_z;
+  o.b_z = f.b_z;
+  return o;
+}
+
+}  // namespace
+}  // namespace qcar
