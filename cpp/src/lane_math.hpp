@@ -35,6 +35,8 @@ inline bool any(bool m) { return m; }
 inline bool all(bool m) { return m; }
 inline double vabs(double v) { return std::fabs(v); }
 inline double vsqrt(double v) { return std::sqrt(v); }
+inline double vtrunc(double v) { return std::trunc(v); }
+inline void load(double& v, const double* a) { v = a[0]; }
 inline double lane(double v, int) { return v; }
 inline bool mask_lane(bool m, int) { return m; }
 inline void set_lane(double& v, int, double x) { v = x; }

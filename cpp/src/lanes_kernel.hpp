@@ -12,7 +12,7 @@ void integrate_lanes_t(const LaneSlot* s, long n) {
   constexpr int N = LaneTraits<V>::N;
   static_assert(N == kLanes, "one slot per lane");
   const ModelConstants& c = *s[0].constants;
-  MassT<V> mass{0.0, 0.0, 0.0};
+  MassT<V> mass{0.0, 0.0, 0.0, 0.0};
   V x[N_STATES], t0 = 0.0, h = 0.0, u = 0.0;
   for (int j = 0; j < N_STATES; ++j) x[j] = 0.0;
   const Road* roads[N];
@@ -21,6 +21,7 @@ void integrate_lanes_t(const LaneSlot* s, long n) {
     set_lane(mass.mC, i, ci.mC);
     set_lane(mass.mCW, i, ci.mCW);
     set_lane(mass.mCWg, i, ci.mCWg);
+    set_lane(mass.inv_mCW, i, ci.inv_mCW);
     for (int j = 0; j < N_STATES; ++j) set_lane(x[j], i, s[i].x[j]);
     set_lane(t0, i, s[i].t0);
     set_lane(h, i, s[i].h);
@@ -28,7 +29,8 @@ void integrate_lanes_t(const LaneSlot* s, long n) {
     roads[i] = s[i].road;
   }
   ModeT<V> m{MaskOf<V>(false), V(1.0), MaskOf<V>(true)};
-  for (long k = 0; k < n; ++k) m = rk4_step_t(c, mass, roads, x, t0 + static_cast<double>(k) * h, h, u);
+  const RoadsT<V> rv = roads_of<V>(roads);
+  for (long k = 0; k < n; ++k) m = rk4_step_t(c, mass, rv, x, t0 + static_cast<double>(k) * h, h, u);
   for (int i = 0; i < N; ++i) {
     for (int j = 0; j < N_STATES; ++j) s[i].x[j] = lane(x[j], i);
     Mode& out = *s[i].mode;

@@ -104,6 +104,14 @@ inline VP vsqrt(const VP& a) {
   for (int i = 0; i < 4; ++i) r.v[i] = std::sqrt(a.v[i]);
   return r;
 }
+inline VP vtrunc(const VP& a) {
+  VP r;
+  for (int i = 0; i < 4; ++i) r.v[i] = std::trunc(a.v[i]);
+  return r;
+}
+inline void load(VP& v, const double* a) {
+  for (int i = 0; i < 4; ++i) v.v[i] = a[i];
+}
 inline double lane(const VP& a, int i) { return a.v[i]; }
 inline void set_lane(VP& a, int i, double x) { a.v[i] = x; }
 inline MP int_bit(const VP& biased, uint64_t bit) {

@@ -32,7 +32,7 @@ bool uses_karnopp(FrictionModel f) { return f == FrictionModel::CoulombViscous |
 // Stribeck level for eq. (8) (without lag when T_strib = 0).
 double karnopp_level(const Friction& fr, const State& x, double v) {
   if (fr.model == FrictionModel::CoulombViscous) return fr.F_coul;
-  return fr.T_strib > 0 ? x[X_FRIC] : fr.F_coul + (fr.F_stat - fr.F_coul) * qexp(-std::abs(v) / fr.v_strib);
+  return fr.T_strib > 0 ? x[X_FRIC] : fr.F_coul + (fr.F_stat - fr.F_coul) * qexp(-std::abs(v) * (1.0 / fr.v_strib));
 }
 
 // The equilibrium condition (phi-row of Lagrange's equations at rest):
@@ -164,26 +164,28 @@ void Model::build_constants() {
   c.fmodel = fr.model;
   c.F_coul = fr.F_coul;
   c.dF = fr.F_stat - fr.F_coul;
-  c.v_strib = fr.v_strib;
+  c.inv_v_strib = 1.0 / fr.v_strib;
   c.T_strib = fr.T_strib;
+  c.inv_T_strib = fr.T_strib > 0 ? 1.0 / fr.T_strib : 0.0;
   c.d_visc = fr.d_visc;
   c.eps_window = fr.eps * (1.0 + 1e-6);
-  c.tau_stick = fr.tau_stick;
+  c.inv_tau_stick = 1.0 / fr.tau_stick;
   c.sigma0 = fr.sigma0;
   c.sigma1 = fr.sigma1;
   c.act_T = a.T;
   c.act_2dT = 2.0 * a.d * a.T;
-  c.act_TT = a.T * a.T;
+  c.inv_act_TT = a.T > 0 ? 1.0 / (a.T * a.T) : 0.0;
   c.rate_max = a.rate_max;
   for (int i = 0; i < N_SENSORS; ++i) {
     const Sensor& sn = p_.sensors[i];
     c.sens_T[i] = sn.T;
     c.sens_2dT[i] = 2.0 * sn.d * sn.T;
-    c.sens_TT[i] = sn.T * sn.T;
+    c.inv_sens_TT[i] = sn.T > 0 ? 1.0 / (sn.T * sn.T) : 0.0;
   }
   c.mC = m_C_;
   c.mCW = m_C_ + c.mW;
   c.mCWg = c.mCW * c.grav;
+  c.inv_mCW = 1.0 / c.mCW;
 }
 
 namespace {

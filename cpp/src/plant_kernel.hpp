@@ -1,15 +1,16 @@
 // The plant's right-hand side, mode selection and RK4 step, written once for any lane type V
 // (lane_math.hpp): V = double is Model's and the fixed stepper's, a 4-wide V steps four cases of a
 // batch at once. The discrete mode is per lane (masks: stick/slip, its direction, contact), the
-// model's options are the same for every lane (plain branches). Expressions keep Model's original
-// order of operations, so V = double gives what the model always computed (up to sin/cos/exp,
-// lane_math.hpp), and every lane gives what V = double gives.
+// model's options are the same for every lane (plain branches). Every lane gives what V = double
+// gives: the same operations in the same order.
 //
 // Private header, anonymous namespace: see lane_math.hpp.
 #pragma once
 #include "lane_math.hpp"
 #include "qcar/plant.hpp"
 #include "qcar/road.hpp"
+
+#include <vector>
 
 namespace qcar {
 namespace {
@@ -35,7 +36,7 @@ struct InputsT {
 // The mass-dependent constants of each lane.
 template <class V>
 struct MassT {
-  V mC, mCW, mCWg;  // m_C, m_C + m_W, (m_C + m_W) g
+  V mC, mCW, mCWg, inv_mCW;  // m_C, m_C + m_W, (m_C + m_W) g, 1 / (m_C + m_W)
 };
 
 template <class V>
@@ -49,7 +50,7 @@ V characteristic(const Characteristic& ch, const V& xq) {
 // Eq. (8)'s steady static/Stribeck level.
 template <class V>
 V stribeck_level_t(const ModelConstants& c, const V& v) {
-  return c.F_coul + c.dF * qexp((-vabs(v)) / c.v_strib);
+  return c.F_coul + c.dF * qexp((-vabs(v)) * c.inv_v_strib);
 }
 
 template <class V>
@@ -60,7 +61,7 @@ V karnopp_level_t(const ModelConstants& c, const V* x, const V& v) {
 
 template <class V>
 V lugre_zdot_t(const ModelConstants& c, const V& z, const V& v) {
-  const V r = v / c.v_strib;
+  const V r = v * c.inv_v_strib;
   const V g = c.F_coul + c.dF * qexp((-r) * r);
   return v - ((c.sigma0 * vabs(v)) * z) / g;
 }
@@ -74,8 +75,10 @@ ForcesT<V> forces_base(const ModelConstants& c, const MassT<V>& m, const V* x, c
   V s, co;
   qsincos(phi, s, co);
   const V l = vsqrt(c.l2 + c.k2 * co);
-  const V dl = (c.negk * s) / l;               // d l_S / d phi
-  const V ddl = ((c.negk * co) - dl * dl) / l;  // from l^2 = ... : l l'' + l'^2 = -k cos phi
+  const V inv_l = 1.0 / l;
+  const V dl = (c.negk * s) * inv_l;               // d l_S / d phi
+  const V inv_dl = l / (c.negk * s);               // (beside 1 / l, not after it: a shorter chain)
+  const V ddl = ((c.negk * co) - dl * dl) * inv_l;  // from l^2 = ... : l l'' + l'^2 = -k cos phi
 
   ForcesT<V> f;
   f.l_S = l;
@@ -98,17 +101,19 @@ ForcesT<V> forces_base(const ModelConstants& c, const MassT<V>& m, const V* x, c
 
   // Lagrange: M [z'', phi''] = h, with h_phi = h_phi0 + dl * F_S (Q_phi of the strut is F_S dl_S/dphi).
   const V det = c.mWltlt * (m.mC + (c.mW * co) * co);
+  const V inv_det = 1.0 / det;
   const V h_z = (f.F_R - m.mCWg) - ((c.mWlt * co) * phid) * phid;
   const V h_phi0 = (s * c.lt) * f.F_R - c.mWglt * s;
-  f.a_phi = (m.mCW * h_phi0 - (c.mWlt * s) * h_z) / det;
-  f.b_phi = (m.mCW * dl) / det;
-  f.a_z = (c.mWltlt * h_z - (c.mWlt * s) * h_phi0) / det;
-  f.b_z = ((c.negmWlt * s) * dl) / det;
+  f.a_phi = (m.mCW * h_phi0 - (c.mWlt * s) * h_z) * inv_det;
+  f.b_phi = (m.mCW * dl) * inv_det;
+  f.a_z = (c.mWltlt * h_z - (c.mWlt * s) * h_phi0) * inv_det;
+  f.b_z = ((c.negmWlt * s) * dl) * inv_det;
 
   // Force the friction element must supply so that l_S'' = -l_S'/tau_stick (the strut stays stuck):
   // l_S'' = dl phi'' + ddl phi'^2; F_ext is minus the friction force needed on top of F_other.
-  const V phi_dd_req = ((-f.l_S_dot) / c.tau_stick - (ddl * phid) * phid) / dl;
-  f.F_ext = -((phi_dd_req - f.a_phi) / f.b_phi - f.F_other);
+  const V phi_dd_req = ((-f.l_S_dot) * c.inv_tau_stick - (ddl * phid) * phid) * inv_dl;
+  const V inv_b_phi = (det * inv_dl) * m.inv_mCW;
+  f.F_ext = -((phi_dd_req - f.a_phi) * inv_b_phi - f.F_other);
   return f;
 }
 
@@ -176,7 +181,7 @@ void rhs_from_t(const ModelConstants& c, const V* x, const InputsT<V>& u, const 
   dx[X_PHI] = x[X_PHI_DOT];
   dx[X_PHI_DOT] = f.phi_ddot;
   if (c.act_T > 0) {
-    V Fdd = ((u.u_act - x[X_FACT]) - c.act_2dT * x[X_FACT_DOT]) / c.act_TT;
+    V Fdd = ((u.u_act - x[X_FACT]) - c.act_2dT * x[X_FACT_DOT]) * c.inv_act_TT;
     // Rate limit: the force slope cannot grow past rate_max.
     const V r = x[X_FACT_DOT];
     Fdd = select(lor(land(r >= c.rate_max, Fdd > 0.0), land(r <= -c.rate_max, Fdd < 0.0)), V(0.0), Fdd);
@@ -187,7 +192,7 @@ void rhs_from_t(const ModelConstants& c, const V* x, const InputsT<V>& u, const 
   }
   switch (c.fmodel) {
     case FrictionModel::Stribeck:
-      dx[X_FRIC] = c.T_strib > 0 ? (stribeck_level_t(c, f.l_S_dot) - x[X_FRIC]) / c.T_strib : V(0.0);
+      dx[X_FRIC] = c.T_strib > 0 ? (stribeck_level_t(c, f.l_S_dot) - x[X_FRIC]) * c.inv_T_strib : V(0.0);
       break;
     case FrictionModel::LuGre:
       dx[X_FRIC] = lugre_zdot_t(c, x[X_FRIC], f.l_S_dot);
@@ -200,19 +205,77 @@ void rhs_from_t(const ModelConstants& c, const V* x, const InputsT<V>& u, const 
     const int k = X_S_ACC + 2 * i;
     if (c.sens_T[i] > 0) {
       dx[k] = x[k + 1];
-      dx[k + 1] = ((y[i] - x[k]) - c.sens_2dT[i] * x[k + 1]) / c.sens_TT[i];
+      dx[k + 1] = ((y[i] - x[k]) - c.sens_2dT[i] * x[k + 1]) * c.inv_sens_TT[i];
     } else {
       dx[k] = dx[k + 1] = V(0.0);
     }
   }
 }
 
+// The roads of the lanes, for evaluating them side by side.
 template <class V>
-InputsT<V> road_inputs(const Road* const* roads, const V& t, const V& u_act) {
+struct RoadsT {
+  const Road* const* road;  // one per lane
+  V t0, dt;
+};
+
+template <class V>
+RoadsT<V> roads_of(const Road* const* roads) {
+  constexpr int N = LaneTraits<V>::N;
+  double t0[N], dt[N];
+  for (int i = 0; i < N; ++i) {
+    t0[i] = roads[i]->t0;
+    dt[i] = roads[i]->dt;
+  }
+  RoadsT<V> r{roads, 0.0, 0.0};
+  load(r.t0, t0);
+  load(r.dt, dt);
+  return r;
+}
+
+// Road::eval for each lane; inside the road's interior (the cubic's central tangents) the same
+// operations side by side, elsewhere Road::eval itself lane by lane.
+template <class V>
+InputsT<V> road_inputs(const RoadsT<V>& roads, const V& t, const V& u_act) {
+  constexpr int N = LaneTraits<V>::N;
   InputsT<V> in{t, t, u_act};
-  for (int i = 0; i < LaneTraits<V>::N; ++i) {
+  {
+    const V s = (t - roads.t0) / roads.dt;
+    const V tr = vtrunc(s);
+    double p0[N], p1[N], m0[N], m1[N], kd[N];
+    bool inside = all(t >= roads.t0);
+    for (int i = 0; i < N && inside; ++i) {
+      const std::vector<double>& z = roads.road[i]->z;
+      const double ti = lane(tr, i);
+      inside = ti >= 1.0 && ti + 3.0 <= static_cast<double>(z.size()) && lane(s, i) <= static_cast<double>(z.size() - 1);
+      if (!inside) break;
+      const size_t k = static_cast<size_t>(ti);
+      kd[i] = ti;
+      p0[i] = z[k];
+      p1[i] = z[k + 1];
+      m0[i] = 0.5 * (z[k + 1] - z[k - 1]);
+      m1[i] = 0.5 * (z[k + 2] - z[k]);
+    }
+    if (inside) {
+      V P0, P1, M0, M1, K;
+      load(P0, p0);
+      load(P1, p1);
+      load(M0, m0);
+      load(M1, m1);
+      load(K, kd);
+      const V u = s - K;
+      const V u2 = u * u, u3 = u2 * u;
+      in.z_R = (2.0 * u3 - 3.0 * u2 + 1.0) * P0 + (u3 - 2.0 * u2 + u) * M0 + (-2.0 * u3 + 3.0 * u2) * P1 +
+               (u3 - u2) * M1;
+      in.z_R_dot = ((6.0 * u2 - 6.0 * u) * P0 + (3.0 * u2 - 4.0 * u + 1.0) * M0 + (-6.0 * u2 + 6.0 * u) * P1 +
+                    (3.0 * u2 - 2.0 * u) * M1) /
+                   roads.dt;
+      return in;
+    }
+  }
+  for (int i = 0; i < N; ++i) {
     double z, zd;
-    roads[i]->eval(lane(t, i), z, zd);
+    roads.road[i]->eval(lane(t, i), z, zd);
     set_lane(in.z_R, i, z);
     set_lane(in.z_R_dot, i, zd);
   }
@@ -221,7 +284,7 @@ InputsT<V> road_inputs(const Road* const* roads, const V& t, const V& u_act) {
 
 // One classic RK4 step of size h from t in the mode selected at its start (returned).
 template <class V>
-ModeT<V> rk4_step_t(const ModelConstants& c, const MassT<V>& mass, const Road* const* roads, V* x, const V& t,
+ModeT<V> rk4_step_t(const ModelConstants& c, const MassT<V>& mass, const RoadsT<V>& roads, V* x, const V& t,
                     const V& h, const V& u_act) {
   const InputsT<V> in0 = road_inputs(roads, t, u_act);
   const InputsT<V> inh = road_inputs(roads, t + 0.5 * h, u_act);
@@ -245,7 +308,7 @@ ModeT<V> rk4_step_t(const ModelConstants& c, const MassT<V>& mass, const Road* c
   return m;
 }
 
-inline MassT<double> mass_of(const ModelConstants& c) { return {c.mC, c.mCW, c.mCWg}; }
+inline MassT<double> mass_of(const ModelConstants& c) { return {c.mC, c.mCW, c.mCWg, c.inv_mCW}; }
 
 inline Mode to_mode(const ModeT<double>& m) {
   Mode out;

@@ -69,8 +69,8 @@ struct Trim {
   double m_C, phi0, l_S0, F_S0, z_C0, F_R0, z_W0;
 };
 
-// The parameters as the right-hand side uses them (products it would otherwise form at every
-// evaluation, in the order it forms them, so the values are the same).
+// The parameters as the right-hand side uses them: products and inverses it would otherwise form at
+// every evaluation.
 struct ModelConstants {
   double mW, grav, lt;                   // m_W, g, l*
   double l2, k2, negk;                   // l_A^2 + l_T^2, 2 l_A l_T, -l_A l_T
@@ -81,10 +81,12 @@ struct ModelConstants {
   const Characteristic* damper;
   double free_length;
   FrictionModel fmodel;
-  double F_coul, dF, v_strib, T_strib, d_visc, eps_window, tau_stick, sigma0, sigma1;  // dF = F_stat - F_coul
-  double act_T, act_2dT, act_TT, rate_max;  // T, 2 d T, T T
-  double sens_T[N_SENSORS], sens_2dT[N_SENSORS], sens_TT[N_SENSORS];
-  double mC, mCW, mCWg;                  // this model's m_C, m_C + m_W, (m_C + m_W) g
+  // dF = F_stat - F_coul; the inverses of constants the right-hand side divides by (a product is
+  // several times cheaper than a quotient, and vectorises better)
+  double F_coul, dF, inv_v_strib, T_strib, inv_T_strib, d_visc, eps_window, inv_tau_stick, sigma0, sigma1;
+  double act_T, act_2dT, inv_act_TT, rate_max;  // T, 2 d T, 1 / (T T)
+  double sens_T[N_SENSORS], sens_2dT[N_SENSORS], inv_sens_TT[N_SENSORS];
+  double mC, mCW, mCWg, inv_mCW;         // this model's m_C, m_C + m_W, (m_C + m_W) g, 1 / (m_C + m_W)
 };
 
 class Model {
