@@ -1,19 +1,34 @@
 """Plant benchmark: the C++ fixed stepper and CVODE against SciPy solve_ivp (RK45, LSODA) running
-the same model written in Python (eq. 8 friction, actuator lag, sensor lags), at equal accuracy.
+the same model written in Python (eq. 8 friction, actuator lag, sensor lags), at equal accuracy;
+then the batch in SIMD lanes against the scalar batch and, with --baseline REV, the single case and
+the scalar batch of revision REV (built in a temporary directory), all in the same run.
 
 Prints ratios measured in this run (medians), the 10 s / 0.1 ms figure and batch scaling.
-Run: .venv/bin/python bench/bench_plant.py
+Run: .venv/bin/python bench/bench_plant.py [--baseline REV] [--repeats 7] [--skip-scipy]
 """
 from __future__ import annotations
 
+import argparse
+import json
 import math
+import os
+import shutil
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 from scipy.integrate import LSODA, RK45
 
-import qcar
+if os.environ.get("QCAR_BENCH_BASELINE_PATH"):
+    # a baseline worker: that revision's qcar, not the editable install's (its finder comes first)
+    sys.meta_path[:] = [f for f in sys.meta_path if type(f).__name__ != "ScikitBuildRedirectingFinder"]
+    sys.path.insert(0, os.environ["QCAR_BENCH_BASELINE_PATH"])
+
+import qcar  # noqa: E402
 
 T_END = 2.0          # simulated seconds for the solver comparison
 REPEATS = 5
@@ -117,7 +132,7 @@ def median_time(fn, repeats=REPEATS):
     return statistics.median(times), out
 
 
-def main():
+def scipy_comparison():
     p = qcar.Params.testrig()
     road = qcar.roads.iso8608("C", speed=10.0, duration=T_END + 0.5, seed=1)
     print(f"passive rig, 45 kg, ISO 8608 class C at 10 m/s, {T_END:g} s simulated, full model "
@@ -168,6 +183,115 @@ def main():
         base = base or t
         print(f"batch of {len(masses) * len(ctrls) * len(roads)} cases x 5 s, {threads} thread(s): {1e3 * t:.0f} ms "
               f"({len(masses) * len(ctrls) * len(roads) / t:.1f} cases/s, speed-up {base / t:.2f})")
+
+
+
+# ---- the batch in SIMD lanes, the single case, against a baseline revision ------------------------
+
+ROOT = Path(__file__).resolve().parents[1]
+BATCH_MASSES = [45.0, 56.4, 67.9, 79.3, 90.7, 102.1, 113.6, 125.0]
+BATCH_CTRLS = ["passive", "velocity:-3000"]
+
+
+def worker(lanes: int | None) -> None:
+    """One measurement in this process (whichever qcar is importable): ns per fixed step of one case
+    (2 s, 45 kg, class C) and the batch's cases per CPU second (32 cases x 5 s on one thread; lanes
+    None: the revision's own default, which has no lanes option before they came). Prints JSON."""
+    p = qcar.Params.testrig()
+    road = qcar.roads.iso8608("C", speed=10.0, duration=T_END + 0.5, seed=1)
+    qcar.simulate(p, 45.0, road=road, t_end=T_END, settle=0.0, dt=1e-4)  # warm-up
+    t0 = time.perf_counter()
+    r = qcar.simulate(p, 45.0, road=road, t_end=T_END, settle=0.0, dt=1e-4)
+    single = 1e9 * (time.perf_counter() - t0) / r.summary["fixed_steps"]
+    roads = [qcar.roads.iso8608("C", 10.0, 5.0, seed=s) for s in (1, 2)]
+    kw = {} if lanes is None else {"lanes": lanes}
+    c0 = time.process_time()
+    b = qcar.simulate_batch(p, BATCH_MASSES, BATCH_CTRLS, roads, t_end=5.0, threads=1, settle=0.0, **kw)
+    cpu = time.process_time() - c0
+    print(json.dumps({"qcar": qcar.__file__, "ns_per_step": single, "cases_per_cpu_s": len(b) / cpu,
+                      "rms_acc": [float(v) for v in b["rms_acc"]]}))
+
+
+def build_baseline(rev: str, into: Path) -> Path:
+    """Revision rev's Python package with its own qcar._plant, built under into; returns its python/."""
+    src = into / "src"
+    src.mkdir()
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev], capture_output=True)
+    if archive.returncode != 0:
+        sys.exit(f"--baseline {rev}: {archive.stderr.decode().strip()}")
+    subprocess.run(["tar", "-x", "-C", str(src)], input=archive.stdout, check=True)
+    pybind = subprocess.run([sys.executable, "-m", "pybind11", "--cmakedir"], capture_output=True, text=True,
+                            check=True).stdout.strip()
+    build = src / "build"
+    print(f"building qcar._plant of {rev} in {build} ...", flush=True)
+    subprocess.run(["cmake", "-S", str(src), "-B", str(build), "-DCMAKE_BUILD_TYPE=Release", "-DQCAR_BUILD_TESTS=OFF",
+                    "-DQCAR_BUILD_FMU=OFF", f"-DPython_EXECUTABLE={sys.executable}", f"-Dpybind11_DIR={pybind}"],
+                   check=True, stdout=subprocess.DEVNULL)
+    subprocess.run(["cmake", "--build", str(build), "--target", "_plant", "-j2"], check=True, stdout=subprocess.DEVNULL)
+    for so in build.glob("_plant*.so"):
+        shutil.copy(so, src / "python" / "qcar" / so.name)
+    return src / "python"
+
+
+def run_worker(pythonpath: Path | None, lanes: int | None) -> dict:
+    env = dict(os.environ)
+    env.pop("QCAR_BENCH_BASELINE_PATH", None)
+    if pythonpath is not None:
+        env["QCAR_BENCH_BASELINE_PATH"] = str(pythonpath)
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", "none" if lanes is None else str(lanes)]
+    out = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=str(ROOT))
+    if out.returncode != 0:
+        sys.exit(f"worker failed: {out.stderr.strip()}")
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    if pythonpath is not None and not res["qcar"].startswith(str(pythonpath)):
+        sys.exit(f"the baseline worker imported {res['qcar']}, not the baseline's qcar")
+    return res
+
+
+def lanes_comparison(baseline: str | None, repeats: int) -> None:
+    with tempfile.TemporaryDirectory(prefix="qcar-bench-plant-") as tmp:
+        base_path = build_baseline(baseline, Path(tmp)) if baseline else None
+        variants = {"lanes 4": (None, 4), "lanes 1": (None, 1)}
+        if base_path is not None:
+            variants[f"{baseline}"] = (base_path, None)
+        runs = {k: [] for k in variants}
+        for r in range(repeats):  # rounds in rotating order: a slow spell of the machine hits every variant
+            names = list(variants)
+            for name in names[r % len(names):] + names[:r % len(names)]:
+                runs[name].append(run_worker(*variants[name]))
+    med = {k: {m: statistics.median(x[m] for x in v) for m in ("ns_per_step", "cases_per_cpu_s")}
+           for k, v in runs.items()}
+    same = all(x["rms_acc"] == runs["lanes 1"][0]["rms_acc"] for x in runs["lanes 4"] + runs["lanes 1"])
+    print(f"\nbatch of {len(BATCH_MASSES) * len(BATCH_CTRLS) * 2} cases x 5 s on one thread, and one case (2 s, "
+          f"0.1 ms steps); medians of {repeats} rounds; lane kernel: {qcar.plant.simulation._plant.lane_isa()}")
+    print(f"{'':<28} {'cases per CPU-s':>16} {'ns per step (1 case)':>22}")
+    for k, m in med.items():
+        label = {"lanes 4": "this build, lanes=4", "lanes 1": "this build, lanes=1"}.get(k, f"revision {k}")
+        print(f"{label:<28} {m['cases_per_cpu_s']:>16.1f} {m['ns_per_step']:>22.0f}")
+    print(f"lanes=4 / lanes=1: {med['lanes 4']['cases_per_cpu_s'] / med['lanes 1']['cases_per_cpu_s']:.2f}x cases "
+          f"per CPU-s; the two give the same rms_acc on every case: {same}")
+    if base_path is not None:
+        b = med[baseline]
+        print(f"lanes=4 / {baseline}'s batch: {med['lanes 4']['cases_per_cpu_s'] / b['cases_per_cpu_s']:.2f}x cases per "
+              f"CPU-s; single case: {med['lanes 4']['ns_per_step']:.0f} ns per step against {b['ns_per_step']:.0f} "
+              f"({b['ns_per_step'] / med['lanes 4']['ns_per_step']:.2f}x)")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--baseline", metavar="REV", help="also measure revision REV (git), built in a temporary directory")
+    ap.add_argument("--repeats", type=int, default=7, help="rounds of the lanes comparison (default 7)")
+    ap.add_argument("--skip-scipy", action="store_true", help="only the lanes and baseline comparison")
+    ap.add_argument("--worker", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.worker:
+        worker(None if args.worker == "none" else int(args.worker))
+        return
+    if args.repeats < 1:
+        ap.error("--repeats must be >= 1")
+    if not args.skip_scipy:
+        scipy_comparison()
+    lanes_comparison(args.baseline, args.repeats)
 
 
 if __name__ == "__main__":

@@ -36,6 +36,7 @@ inline bool all(bool m) { return m; }
 inline double vabs(double v) { return std::fabs(v); }
 inline double vsqrt(double v) { return std::sqrt(v); }
 inline double vtrunc(double v) { return std::trunc(v); }
+inline void store(double v, double* a) { a[0] = v; }
 inline void load(double& v, const double* a) { v = a[0]; }
 inline double lane(double v, int) { return v; }
 inline bool mask_lane(bool m, int) { return m; }

@@ -73,6 +73,7 @@ inline bool mask_lane(MA m, int i) { return (_mm256_movemask_pd(m.v) >> i) & 1; 
 inline VA vabs(VA a) { return VA(_mm256_andnot_pd(_mm256_set1_pd(-0.0), a.v)); }
 inline VA vsqrt(VA a) { return VA(_mm256_sqrt_pd(a.v)); }  // correctly rounded, as std::sqrt
 inline VA vtrunc(VA a) { return VA(_mm256_round_pd(a.v, _MM_FROUND_TO_ZERO | _MM_FROUND_NO_EXC)); }
+inline void store(VA v, double* a) { _mm256_storeu_pd(a, v.v); }
 inline void load(VA& v, const double* a) { v.v = _mm256_loadu_pd(a); }
 inline double lane(VA a, int i) {
   alignas(32) double d[4];

@@ -109,6 +109,9 @@ inline VP vtrunc(const VP& a) {
   for (int i = 0; i < 4; ++i) r.v[i] = std::trunc(a.v[i]);
   return r;
 }
+inline void store(const VP& v, double* a) {
+  for (int i = 0; i < 4; ++i) a[i] = v.v[i];
+}
 inline void load(VP& v, const double* a) {
   for (int i = 0; i < 4; ++i) v.v[i] = a[i];
 }

@@ -242,15 +242,16 @@ InputsT<V> road_inputs(const RoadsT<V>& roads, const V& t, const V& u_act) {
   {
     const V s = (t - roads.t0) / roads.dt;
     const V tr = vtrunc(s);
-    double p0[N], p1[N], m0[N], m1[N], kd[N];
+    double p0[N], p1[N], m0[N], m1[N], kd[N], sd[N];
+    store(tr, kd);
+    store(s, sd);
     bool inside = all(t >= roads.t0);
     for (int i = 0; i < N && inside; ++i) {
-      const std::vector<double>& z = roads.road[i]->z;
-      const double ti = lane(tr, i);
-      inside = ti >= 1.0 && ti + 3.0 <= static_cast<double>(z.size()) && lane(s, i) <= static_cast<double>(z.size() - 1);
+      const double* z = roads.road[i]->z.data();
+      const double n = static_cast<double>(roads.road[i]->z.size());
+      inside = kd[i] >= 1.0 && kd[i] + 3.0 <= n && sd[i] <= n - 1.0;
       if (!inside) break;
-      const size_t k = static_cast<size_t>(ti);
-      kd[i] = ti;
+      const size_t k = static_cast<size_t>(kd[i]);
       p0[i] = z[k];
       p1[i] = z[k + 1];
       m0[i] = 0.5 * (z[k + 1] - z[k - 1]);

@@ -381,8 +381,13 @@ class BatchResult:
 
 def simulate_batch(p: Params, masses, controllers, roads, t_end: float, Ts: float = 1e-3, dt: float = 1e-4,
                    solver: str = "fixed", seed: int = 0, threads: int | None = None, keep_signals: bool = False,
-                   progress=None, rtol: float = 1e-8, atol: float = 1e-8, settle: float = QUIET_ROAD) -> BatchResult:
+                   progress=None, rtol: float = 1e-8, atol: float = 1e-8, settle: float = QUIET_ROAD,
+                   lanes: int = 4) -> BatchResult:
     """Runs every (mass, controller, road) combination in parallel C++ threads.
+
+    ``lanes``: with the fixed stepper, each thread steps this many cases at once in SIMD lanes (4,
+    AVX2 where the CPU has it, else a portable kernel), or one at a time (1, the reference). Every
+    case's results are the same either way, bit for bit; CVODE always runs one case at a time.
 
     ``progress``: None or False (silent), True (a progress bar on stderr when it is a terminal) or
     a callable(done, total). Each row has the
@@ -398,6 +403,8 @@ def simulate_batch(p: Params, masses, controllers, roads, t_end: float, Ts: floa
     if threads is not None and not (isinstance(threads, numbers.Integral) and not isinstance(threads, bool)
                                     and 1 <= threads <= 1024):
         raise ValueError(f"threads = {threads!r} must be an integer in [1, 1024] (None: all cores)")
+    if not (isinstance(lanes, numbers.Integral) and not isinstance(lanes, bool) and lanes in (1, 4)):
+        raise ValueError(f"lanes = {lanes!r} must be 1 (one case at a time) or 4 (four cases in SIMD lanes)")
     for m in masses:
         _check_mass(p, m)
         _check_step(p, m, dt, solver)
@@ -429,7 +436,7 @@ def simulate_batch(p: Params, masses, controllers, roads, t_end: float, Ts: floa
                                 roads=core_roads, controllers=core_ctrls, t_end=float(t_end), Ts=float(Ts),
                                 dt=float(dt), solver=solver, rtol=rtol, atol=atol, seed=int(seed),
                                 threads=int(n_threads), record_every=1 if keep_signals else 0, settle=float(settle),
-                                progress=progress)
+                                progress=progress, lanes=int(lanes))
     cols = {"m_C": np.array(cases_m), "controller": np.array([lb[0] for lb in labels]),
             "road": np.array([lb[1] for lb in labels])}
     for key in _plant.SimRecord.TABLE:
