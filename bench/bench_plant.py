@@ -4,7 +4,7 @@ then the batch in SIMD lanes against the scalar batch and, with --baseline REV, 
 the scalar batch of revision REV (built in a temporary directory), all in the same run.
 
 Prints ratios measured in this run (medians), the 10 s / 0.1 ms figure and batch scaling.
-Run: .venv/bin/python bench/bench_plant.py [--baseline REV] [--repeats 7] [--skip-scipy]
+Run: .venv/bin/python bench/bench_plant.py [--baseline REV [--build-dir DIR]] [--repeats 7] [--skip-scipy]
 """
 from __future__ import annotations
 
@@ -29,6 +29,7 @@ if os.environ.get("QCAR_BENCH_BASELINE_PATH"):
     sys.path.insert(0, os.environ["QCAR_BENCH_BASELINE_PATH"])
 
 import qcar  # noqa: E402
+from qcar.plant.simulation import _plant  # noqa: E402
 
 T_END = 2.0          # simulated seconds for the solver comparison
 REPEATS = 5
@@ -213,9 +214,12 @@ def worker(lanes: int | None) -> None:
 
 
 def build_baseline(rev: str, into: Path) -> Path:
-    """Revision rev's Python package with its own qcar._plant, built under into; returns its python/."""
+    """Revision rev's Python package with its own qcar._plant, built under into (kept there: a second
+    run with the same --build-dir reuses it); returns its python/."""
     src = into / "src"
-    src.mkdir()
+    if list((src / "python" / "qcar").glob("_plant*.so")):
+        return src / "python"
+    src.mkdir(parents=True, exist_ok=True)
     archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev], capture_output=True)
     if archive.returncode != 0:
         sys.exit(f"--baseline {rev}: {archive.stderr.decode().strip()}")
@@ -248,9 +252,9 @@ def run_worker(pythonpath: Path | None, lanes: int | None) -> dict:
     return res
 
 
-def lanes_comparison(baseline: str | None, repeats: int) -> None:
+def lanes_comparison(baseline: str | None, repeats: int, build_dir: str | None) -> None:
     with tempfile.TemporaryDirectory(prefix="qcar-bench-plant-") as tmp:
-        base_path = build_baseline(baseline, Path(tmp)) if baseline else None
+        base_path = build_baseline(baseline, Path(build_dir or tmp)) if baseline else None
         variants = {"lanes 4": (None, 4), "lanes 1": (None, 1)}
         if base_path is not None:
             variants[f"{baseline}"] = (base_path, None)
@@ -259,11 +263,13 @@ def lanes_comparison(baseline: str | None, repeats: int) -> None:
             names = list(variants)
             for name in names[r % len(names):] + names[:r % len(names)]:
                 runs[name].append(run_worker(*variants[name]))
+                print(f"  round {r + 1}, {name}: {runs[name][-1]['cases_per_cpu_s']:.1f} cases per CPU-s, "
+                      f"{runs[name][-1]['ns_per_step']:.0f} ns per step", flush=True)
     med = {k: {m: statistics.median(x[m] for x in v) for m in ("ns_per_step", "cases_per_cpu_s")}
            for k, v in runs.items()}
     same = all(x["rms_acc"] == runs["lanes 1"][0]["rms_acc"] for x in runs["lanes 4"] + runs["lanes 1"])
     print(f"\nbatch of {len(BATCH_MASSES) * len(BATCH_CTRLS) * 2} cases x 5 s on one thread, and one case (2 s, "
-          f"0.1 ms steps); medians of {repeats} rounds; lane kernel: {qcar.plant.simulation._plant.lane_isa()}")
+          f"0.1 ms steps); medians of {repeats} rounds; lane kernel: {_plant.lane_isa()}")
     print(f"{'':<28} {'cases per CPU-s':>16} {'ns per step (1 case)':>22}")
     for k, m in med.items():
         label = {"lanes 4": "this build, lanes=4", "lanes 1": "this build, lanes=1"}.get(k, f"revision {k}")
@@ -282,6 +288,7 @@ def main():
     ap.add_argument("--baseline", metavar="REV", help="also measure revision REV (git), built in a temporary directory")
     ap.add_argument("--repeats", type=int, default=7, help="rounds of the lanes comparison (default 7)")
     ap.add_argument("--skip-scipy", action="store_true", help="only the lanes and baseline comparison")
+    ap.add_argument("--build-dir", help="where to build (and keep) the baseline; default: a temporary directory")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
@@ -291,7 +298,7 @@ def main():
         ap.error("--repeats must be >= 1")
     if not args.skip_scipy:
         scipy_comparison()
-    lanes_comparison(args.baseline, args.repeats)
+    lanes_comparison(args.baseline, args.repeats, args.build_dir)
 
 
 if __name__ == "__main__":
