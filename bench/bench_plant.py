@@ -195,15 +195,15 @@ BATCH_CTRLS = ["passive", "velocity:-3000"]
 
 
 def worker(lanes: int | None) -> None:
-    """One measurement in this process (whichever qcar is importable): ns per fixed step of one case
+    """One measurement in this process (whichever qcar is importable): CPU-ns per fixed step of one case
     (2 s, 45 kg, class C) and the batch's cases per CPU second (32 cases x 5 s on one thread; lanes
     None: the revision's own default, which has no lanes option before they came). Prints JSON."""
     p = qcar.Params.testrig()
     road = qcar.roads.iso8608("C", speed=10.0, duration=T_END + 0.5, seed=1)
     qcar.simulate(p, 45.0, road=road, t_end=T_END, settle=0.0, dt=1e-4)  # warm-up
-    t0 = time.perf_counter()
+    t0 = time.thread_time()  # CPU time of this thread, which runs the C++ loop: robust to a loaded machine
     r = qcar.simulate(p, 45.0, road=road, t_end=T_END, settle=0.0, dt=1e-4)
-    single = 1e9 * (time.perf_counter() - t0) / r.summary["fixed_steps"]
+    single = 1e9 * (time.thread_time() - t0) / r.summary["fixed_steps"]
     roads = [qcar.roads.iso8608("C", 10.0, 5.0, seed=s) for s in (1, 2)]
     kw = {} if lanes is None else {"lanes": lanes}
     c0 = time.process_time()
@@ -270,17 +270,17 @@ def lanes_comparison(baseline: str | None, repeats: int, build_dir: str | None) 
     same = all(x["rms_acc"] == runs["lanes 1"][0]["rms_acc"] for x in runs["lanes 4"] + runs["lanes 1"])
     print(f"\nbatch of {len(BATCH_MASSES) * len(BATCH_CTRLS) * 2} cases x 5 s on one thread, and one case (2 s, "
           f"0.1 ms steps); medians of {repeats} rounds; lane kernel: {_plant.lane_isa()}")
-    print(f"{'':<28} {'cases per CPU-s':>16} {'ns per step (1 case)':>22}")
+    print(f"{'':<28} {'cases per CPU-s':>16} {'CPU-ns per step (1 case)':>26}")
     for k, m in med.items():
         label = {"lanes 4": "this build, lanes=4", "lanes 1": "this build, lanes=1"}.get(k, f"revision {k}")
-        print(f"{label:<28} {m['cases_per_cpu_s']:>16.1f} {m['ns_per_step']:>22.0f}")
+        print(f"{label:<28} {m['cases_per_cpu_s']:>16.1f} {m['ns_per_step']:>26.0f}")
     print(f"lanes=4 / lanes=1: {med['lanes 4']['cases_per_cpu_s'] / med['lanes 1']['cases_per_cpu_s']:.2f}x cases "
           f"per CPU-s; the two give the same rms_acc on every case: {same}")
     if base_path is not None:
         b = med[baseline]
         print(f"lanes=4 / {baseline}'s batch: {med['lanes 4']['cases_per_cpu_s'] / b['cases_per_cpu_s']:.2f}x cases per "
-              f"CPU-s; single case: {med['lanes 4']['ns_per_step']:.0f} ns per step against {b['ns_per_step']:.0f} "
-              f"({b['ns_per_step'] / med['lanes 4']['ns_per_step']:.2f}x)")
+              f"CPU-s; single case: {med['lanes 1']['ns_per_step']:.0f} CPU-ns per step against {b['ns_per_step']:.0f} "
+              f"({b['ns_per_step'] / med['lanes 1']['ns_per_step']:.2f}x)")
 
 
 def main():

@@ -208,7 +208,7 @@ void Model::sensor_inputs(const State& x, const Forces& f, double* y) const {
 
 void Model::rhs(const State& x, const Inputs& u, const Mode& m, State& dx) const {
   const InputsT<double> in = inputs_t(u);
-  rhs_from_t(c_, x.data(), in, forces_t(c_, mass_of(c_), x.data(), in, from_mode(m)), dx.data());
+  rhs_from_t(c_, x.data(), in, forces_t(c_, mass_of(c_), x.data(), in, from_mode(m), false), dx.data());
 }
 
 void Model::rhs_from(const State& x, const Inputs& u, const Forces& f, State& dx) const {

@@ -67,17 +67,17 @@ V lugre_zdot_t(const ModelConstants& c, const V& z, const V& v) {
 }
 
 // Everything but the friction force. decide_contact: the contact comes from the tyre (and is
-// returned in contact), else it is the given one.
+// returned in contact), else it is the given one. with_ext: also F_ext (else 0), which only the
+// mode decision and a stuck strut use.
 template <class V>
 ForcesT<V> forces_base(const ModelConstants& c, const MassT<V>& m, const V* x, const InputsT<V>& u,
-                       MaskOf<V>& contact, bool decide_contact) {
+                       MaskOf<V>& contact, bool decide_contact, bool with_ext = true) {
   const V phi = x[X_PHI], phid = x[X_PHI_DOT];
   V s, co;
   qsincos(phi, s, co);
   const V l = vsqrt(c.l2 + c.k2 * co);
   const V inv_l = 1.0 / l;
   const V dl = (c.negk * s) * inv_l;               // d l_S / d phi
-  const V inv_dl = l / (c.negk * s);               // (beside 1 / l, not after it: a shorter chain)
   const V ddl = ((c.negk * co) - dl * dl) * inv_l;  // from l^2 = ... : l l'' + l'^2 = -k cos phi
 
   ForcesT<V> f;
@@ -111,6 +111,11 @@ ForcesT<V> forces_base(const ModelConstants& c, const MassT<V>& m, const V* x, c
 
   // Force the friction element must supply so that l_S'' = -l_S'/tau_stick (the strut stays stuck):
   // l_S'' = dl phi'' + ddl phi'^2; F_ext is minus the friction force needed on top of F_other.
+  if (!with_ext) {
+    f.F_ext = V(0.0);
+    return f;
+  }
+  const V inv_dl = l / (c.negk * s);  // from l and s, not from dl: beside 1 / l, not after it
   const V phi_dd_req = ((-f.l_S_dot) * c.inv_tau_stick - (ddl * phid) * phid) * inv_dl;
   const V inv_b_phi = (det * inv_dl) * m.inv_mCW;
   f.F_ext = -((phi_dd_req - f.a_phi) * inv_b_phi - f.F_other);
@@ -140,11 +145,12 @@ void apply_friction_t(const ModelConstants& c, ForcesT<V>& f, const V* x, const 
   f.z_C_ddot = f.a_z + f.b_z * f.F_S;
 }
 
+// with_ext = false: F_ext only where needed (a stuck lane), else 0.
 template <class V>
 ForcesT<V> forces_t(const ModelConstants& c, const MassT<V>& mass, const V* x, const InputsT<V>& u,
-                    const ModeT<V>& m) {
+                    const ModeT<V>& m, bool with_ext = true) {
   MaskOf<V> contact = m.contact;
-  ForcesT<V> f = forces_base(c, mass, x, u, contact, false);
+  ForcesT<V> f = forces_base(c, mass, x, u, contact, false, with_ext || any(m.stick));
   apply_friction_t(c, f, x, m);
   return f;
 }
@@ -296,11 +302,11 @@ ModeT<V> rk4_step_t(const ModelConstants& c, const MassT<V>& mass, const RoadsT<
   rhs_from_t(c, x, in0, f, k1);
   const V hh = 0.5 * h;
   for (int i = 0; i < N_STATES; ++i) xs[i] = x[i] + hh * k1[i];
-  rhs_from_t(c, xs, inh, forces_t(c, mass, xs, inh, m), k2);
+  rhs_from_t(c, xs, inh, forces_t(c, mass, xs, inh, m, false), k2);
   for (int i = 0; i < N_STATES; ++i) xs[i] = x[i] + hh * k2[i];
-  rhs_from_t(c, xs, inh, forces_t(c, mass, xs, inh, m), k3);
+  rhs_from_t(c, xs, inh, forces_t(c, mass, xs, inh, m, false), k3);
   for (int i = 0; i < N_STATES; ++i) xs[i] = x[i] + h * k3[i];
-  rhs_from_t(c, xs, in1, forces_t(c, mass, xs, in1, m), k4);
+  rhs_from_t(c, xs, in1, forces_t(c, mass, xs, in1, m, false), k4);
   const V h6 = h / 6.0;
   for (int i = 0; i < N_STATES; ++i) x[i] = x[i] + h6 * (((k1[i] + 2.0 * k2[i]) + 2.0 * k3[i]) + k4[i]);
   // The rate limit holds the slope at its bound; a step may overshoot it by O(h).
