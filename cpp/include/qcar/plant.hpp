@@ -69,11 +69,35 @@ struct Trim {
   double m_C, phi0, l_S0, F_S0, z_C0, F_R0, z_W0;
 };
 
+// The parameters as the right-hand side uses them: products and inverses it would otherwise form at
+// every evaluation.
+struct ModelConstants {
+  double mW, grav, lt;                   // m_W, g, l*
+  double l2, k2, negk;                   // l_A^2 + l_T^2, 2 l_A l_T, -l_A l_T
+  double mWlt, mWltlt, mWglt, negmWlt;   // m_W l*, m_W l* l*, m_W g l*, (-m_W) l*
+  double cW, dW;
+  bool lift_off;
+  const Characteristic* spring;          // the model's own (prepared) characteristics
+  const Characteristic* damper;
+  double free_length;
+  FrictionModel fmodel;
+  // dF = F_stat - F_coul; the inverses of constants the right-hand side divides by (a product is
+  // several times cheaper than a quotient, and vectorises better)
+  double F_coul, dF, inv_v_strib, T_strib, inv_T_strib, d_visc, eps_window, inv_tau_stick, sigma0, sigma1;
+  double act_T, act_2dT, inv_act_TT, rate_max;  // T, 2 d T, 1 / (T T)
+  double sens_T[N_SENSORS], sens_2dT[N_SENSORS], inv_sens_TT[N_SENSORS];
+  double mC, mCW, mCWg, inv_mCW;         // this model's m_C, m_C + m_W, (m_C + m_W) g, 1 / (m_C + m_W)
+};
+
 class Model {
  public:
   Model(const Params& p, double m_C);  // p must have a calibrated strut.free_length
+  // The constants point into the model's own parameters: copies rebuild them.
+  Model(const Model& o);
+  Model& operator=(const Model&) = delete;
 
   const Params& params() const { return p_; }
+  const ModelConstants& constants() const { return c_; }
   double m_C() const { return m_C_; }
   const Trim& trim() const { return trim_; }
 
@@ -100,11 +124,11 @@ class Model {
   void sensor_inputs(const State& x, const Forces& f, double* y) const;
 
  private:
-  double tyre_force(const State& x, const Inputs& u, bool contact, double s, double c, double* compression) const;
-  void apply_friction(Forces& f, const State& x, const Mode& m) const;
+  void build_constants();
   Params p_;
   double m_C_;
   Trim trim_;
+  ModelConstants c_;
 };
 
 // Static equilibrium (rest, no friction) for chassis mass m_C; throws std::invalid_argument
