@@ -28,7 +28,7 @@ import numpy as np
 
 import qcar
 from qcar.hil.bus import RemoteServer
-from qcar.hil.clock import realtime_priority
+from qcar.hil.rtsetup import RealtimeSetup
 from qcar.hil.session import Session
 
 ROAD = "iso8608:C"
@@ -114,7 +114,7 @@ def realtime_across_processes(duration, log_dir, priority):
            "--watchdog-cycles", str(10**9), "--rt-priority", str(priority)]
     # The server's threads inherit SCHED_FIFO from the thread that starts them, like the two
     # node processes get it from --realtime: every hop of a cycle is then real-time scheduled.
-    with realtime_priority(priority):
+    with RealtimeSetup(priority, collect=False):
         server = RemoteServer().start()
     try:
         procs = [subprocess.Popen([sys.executable, "-m", "qcar.hil", *cli, "--node", role,

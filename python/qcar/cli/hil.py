@@ -49,6 +49,10 @@ def add_arguments(parser) -> None:
     options.add_safety_limits(parser)
     a("--rt-priority", type=int, default=10, metavar="N",
       help="with --realtime: run the loop under SCHED_FIFO priority N, 0 = leave it (10)")
+    a("--spin-us", type=float, default=200.0, metavar="US",
+      help="with --realtime: busy-wait the last US µs before each deadline, after a sleep (200)")
+    a("--no-mlock", action="store_true",
+      help="with --realtime: do not lock the process's memory (mlockall) for the run")
     a("--dbc", default=None, metavar="DBC", help="CAN database (rig/qcar.dbc)")
     a("--certificate", default=None, metavar="JSON",
       help="signed μ certificate (qcar certify --key) that must cover this run exactly")
@@ -68,6 +72,7 @@ def hil_run(args):
                   road=args.road, road_seed=args.road_seed, duration=args.duration, Ts=args.Ts, dt=args.dt,
                   noise_seed=args.noise_seed, realtime=args.realtime, bus=args.bus, node=args.node,
                   bus_log=args.bus_log, limits=options.safety_limits(args), rt_priority=args.rt_priority,
+                  spin_us=args.spin_us, lock_memory=not args.no_mlock,
                   dbc=args.dbc, certificate=args.certificate, trust=tuple(args.trust), no_gate=args.no_gate,
                   mf4=args.mf4)
 

@@ -45,6 +45,8 @@ class HilRun:
     bus_log: str = "log"
     limits: SafetyLimits = field(default_factory=SafetyLimits)
     rt_priority: int = 10
+    spin_us: float = 200.0
+    lock_memory: bool = True
     dbc: str | None = None
     certificate: str | None = None
     trust: tuple = ()
@@ -115,22 +117,32 @@ def build_session(run: HilRun, status=None) -> Session:
                        watchdog_cycles=limits.watchdog_cycles,
                        sensor_loss_cycles=limits.sensor_loss_cycles, ramp_rate=limits.ramp_rate,
                        dbc=run.dbc, gate=gate, describe=describe, status=status,
-                       rig_path=run.rig_path, rt_priority=run.rt_priority, mf4=run.mf4)
+                       rig_path=run.rig_path, rt_priority=run.rt_priority, mf4=run.mf4,
+                       spin_us=run.spin_us, lock_memory=run.lock_memory)
     except (BusSpecError, FileNotFoundError) as exc:
         raise ValueError(str(exc)) from None
+
+
+def _timing_text(timing: dict) -> str:
+    """Misses, lateness percentiles and the histogram of a real-time run ("" otherwise)."""
+    if timing.get("mode") != "realtime" or not timing.get("executed"):
+        return ""
+    late = timing["lateness_ms"]
+    bins = " ".join(f"{name} {count}" for name, count in timing["lateness_histogram"].items())
+    return (f", misses {timing['misses']} of {timing['executed'] + timing['skipped']} "
+            f"({100 * timing['miss_fraction']:.3f} %: late {timing['late']}, skipped "
+            f"{timing['skipped']}), lateness ms p50 {late['p50']:.3f} p99 {late['p99']:.3f} "
+            f"max {late['max']:.3f}, histogram {bins}")
 
 
 def summary_lines(summary: dict, log_dir) -> list[str]:
     """How a run ended, for stderr: the first line, then the reason, a drive not confirmed off,
     and one line per fault."""
-    timing = summary.get("timing") or {}
     line = (f"qcar hil: {summary['ended']} after {summary['sim_time_s']:.3f} s plant time, "
             f"{len(summary['faults'])} fault(s)")
-    if timing.get("mode") == "realtime" and timing.get("executed"):
-        late = timing["lateness_ms"]
-        line += (f", misses {timing['misses']} (skipped {timing['skipped']}), lateness ms "
-                 f"p50 {late['p50']:.3f} p99 {late['p99']:.3f} max {late['max']:.3f}")
-    lines = [line + f"; logs in {log_dir}"]
+    lines = [line + _timing_text(summary.get("timing") or {}) + f"; logs in {log_dir}"]
+    for refused in ((summary.get("realtime_setup") or {}).get("refused") or ()):
+        lines.append(f"  real time: {refused}")
     if summary.get("error"):
         lines.append(f"  reason: {summary['error']}")
     extra = (summary.get("plant_time_s") or 0.0) - summary["sim_time_s"]

@@ -88,6 +88,7 @@ class PlantNode:
         self._force_limit = protocol.force_range[1]
         self.estop_active = False     # the E-stop input as the last E-stop frame gave it
         self._last_sync: int | None = None
+        self.sync_timing = None       # real time, own process: records when each SYNC is handled
         self.law_gain = law_gain
         self._lawful: deque = deque(maxlen=LAW_WINDOW)   # targets the certified law gives for recent readings
         self._shadow = None if law_controller is None else ShadowLaw(
@@ -229,6 +230,8 @@ class PlantNode:
             self.supervisor.reject("sync")
             return
         self._last_sync, self._sync_rejects = counter, 0
+        if self.sync_timing is not None:
+            self.sync_timing.record(counter)
         self.syncs += 1
         self.cycle()
 

@@ -36,12 +36,13 @@ from qcar.io.infiles import RIG, read_bytes
 
 from . import logs
 from .bus import parse_bus_spec
-from .clock import LockstepClock, RealtimeClock, gc_paused, realtime_priority
+from .clock import DEFAULT_SPIN, LockstepClock, RealtimeClock, SyncArrivals
 from .controller_node import CONTROLLER_COLUMNS, STOP_TIMEOUT_CYCLES, ControllerNode
 from .drive import Drive
 from .gate import GateDecision
 from .plant_node import NMT_STOPPED, PLANT_COLUMNS, PlantNode
-from .protocol import NODE_DRIVE, Protocol
+from .protocol import NODE_DRIVE, SYNC_COUNTER_MAX, Protocol
+from .rtsetup import RealtimeSetup
 from .supervisor import FAULT_CODES, CommandSupervisor, SensorMonitor
 
 __all__ = ["Session", "NODES", "EXIT_CODES", "Stopped", "MAX_TICKS", "MAX_STEPS_PER_TICK", "MIN_DT",
@@ -131,7 +132,8 @@ class Session:
                  watchdog_cycles: int = 5, sensor_loss_cycles: int = 5,
                  ramp_rate: float | None = None, dbc=None, gate: GateDecision | None = None,
                  describe: dict | None = None, on_cycle=None, drop_sensor=None, status=None,
-                 rig_path=None, rt_priority: int = 10, reference_frames: bool = False, mf4: bool = False):
+                 rig_path=None, rt_priority: int = 10, reference_frames: bool = False, mf4: bool = False,
+                 spin_us: float = DEFAULT_SPIN * 1e6, lock_memory: bool = True):
         if node not in NODES:
             raise ValueError(f"--node {node!r}: allowed: {', '.join(NODES)}")
         if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
@@ -196,7 +198,15 @@ class Session:
         if int(rt_priority) != rt_priority or not 0 <= rt_priority <= 99:
             raise ValueError(f"--rt-priority must be an integer 0..99, got {rt_priority!r}")
         self.rt_priority = int(rt_priority) if self.realtime else 0
+        if not (isinstance(spin_us, (int, float)) and 0 <= spin_us <= self.Ts * 1e6):
+            raise ValueError(f"--spin-us must be a number of µs in [0, {self.Ts * 1e6:g}] (at most "
+                             f"one period --Ts), got {spin_us!r}")
+        self.spin_us = float(spin_us)
+        self.lock_memory = bool(lock_memory) and self.realtime
         self.scheduling = "default"
+        self._rt = None                  # RealtimeSetup of the loop and the stop sequence
+        self._rt_active = False
+        self.sync_arrivals = None        # a real-time plant process: when it handled each SYNC
         self.plant_node = self.ctrl = self.clock = None
         self.summary: dict = {}
         self._build_models()             # bad mass, road or controller: an error before any file
@@ -257,7 +267,8 @@ class Session:
         if self.node == "plant":
             return None                  # a plant process is paced by the SYNCs it receives
         n = self.n_ticks + _EXTRA_CYCLES
-        return RealtimeClock(self.Ts, n) if self.realtime else LockstepClock(n)
+        return (RealtimeClock(self.Ts, n, spin=self.spin_us * 1e-6) if self.realtime
+                else LockstepClock(n))
 
     # ------------------------------------------------------------------ running
 
@@ -327,12 +338,23 @@ class Session:
             self._writers.append(table)
             self.ctrl = self._make_controller_node(ctrl_bus, table)
         self.clock = self._make_clock()
+        if self.node == "plant" and self.realtime:
+            self.sync_arrivals = self.plant_node.sync_timing = SyncArrivals(
+                self.Ts, self.n_ticks + _EXTRA_CYCLES, SYNC_COUNTER_MAX)
 
     def _run_loop(self) -> str:
-        """The loop with real-time priority (if asked) and without gc."""
-        with realtime_priority(self.rt_priority) as self.scheduling, \
-                gc_paused(collect=self.realtime):
-            return self._loop()
+        """The loop under the real-time set-up (SCHED_FIFO, memory locked, no gc: rtsetup), which
+        lasts through the stop sequence and ends in _shutdown once the drive is off."""
+        self._rt = RealtimeSetup(self.rt_priority, self.lock_memory, collect=self.realtime)
+        self._rt.__enter__()
+        self._rt_active = True
+        self.scheduling = self._rt.scheduling
+        return self._loop()
+
+    def _end_realtime(self) -> None:
+        if self._rt_active:
+            self._rt_active = False
+            self._rt.__exit__(None, None, None)
 
     def _cycle(self, slot: int, late_ms: float = 0.0) -> None:
         """One SYNC cycle: SYNC, the plant node's reply (in-process), the controller's act."""
@@ -355,12 +377,11 @@ class Session:
             # busy machine can hold a process off for tens of ms, so allow DRIVE_LOST_S.
             ctrl.drive_lost_cycles = (max(1, int(DRIVE_LOST_S / self.Ts)) if self.realtime
                                       else 1)
-        lateness = getattr(clock, "lateness", None)
+        realtime = clock.realtime
         if not ctrl.start(FIRST_SYNC_TIMEOUT if external else 0.0):
             return "fault"
         for slot in clock:
-            late_ms = lateness[clock.executed - 1] * 1e3 if lateness is not None else 0.0
-            self._cycle(slot, late_ms)
+            self._cycle(slot, clock.last_lateness_ns * 1e-6 if realtime else 0.0)
             if on_cycle is not None:
                 on_cycle(slot, self)
             if ctrl.done:
@@ -434,6 +455,7 @@ class Session:
         try:
             self._stop_drive(ended, error)
         finally:
+            self._end_realtime()          # the drive is off: priority, memory lock, gc restored
             self._logdir.release("logs")  # the space the logs' last lines (the stop) need
             for close in self._closers:
                 try:
@@ -560,9 +582,9 @@ class Session:
             "plant_time_s": plant.ticks * self.Ts if plant is not None else None,
             "faults": faults,
             "fault_counts": self._fault_counts(),
-            "timing": (self.clock.stats() if self.clock is not None and ended != "running"
-                       else None),
+            "timing": self._timing(ended),
             "scheduling": self.scheduling,
+            "realtime_setup": self._rt.as_dict() if self._rt is not None and self.realtime else None,
             "ticks_per_s": ticks / wall if wall > 0 else None,
             "files": sorted({p.name for p in self.log_dir.iterdir()
                              if p.is_file() and not p.name.endswith(".tmp")
@@ -582,6 +604,13 @@ class Session:
             summary["log_errors"] = {w.name: {"error": w.failed, "complete": w.complete}
                                      for w in failed}
         return summary
+
+    def _timing(self, ended: str) -> dict | None:
+        if ended == "running":
+            return None
+        if self.clock is not None:
+            return self.clock.stats()
+        return self.sync_arrivals.stats() if self.sync_arrivals is not None else None
 
     def _fault_counts(self) -> dict:
         counts = {}
