@@ -35,11 +35,12 @@ import qcar
 from qcar.hil.bus import RemoteServer
 from qcar.hil.rtsetup import RealtimeSetup
 from qcar.hil.session import Session
+from qcar.plant.run import MAX_LIMIT_CYCLES
 
 ROAD = "iso8608:C"
 CONTROLLER = "velocity:-3000"
 ROOT = Path(__file__).resolve().parent.parent
-NO_LIMIT = 10**9                # sensor-loss and watchdog cycles: a miss must not end the run
+NO_LIMIT = MAX_LIMIT_CYCLES     # sensor-loss and watchdog cycles: a miss must not end the run
 BUSY = "import os, sys\nos.sched_setaffinity(0, {int(sys.argv[1])})\nwhile True:\n    pass\n"
 
 

@@ -91,6 +91,17 @@ def test_realtime_across_processes_completes_with_timing_statistics(tmp_path):
     assert rc_c == {"completed": 0, "fault": 3}[s["ended"]]
     assert s["timing"]["mode"] == "realtime" and s["timing"]["executed"] > 0
     assert s["timing"]["lateness_ms"]["p50"] is not None
+    # Both processes report the same kind of timing and set-up; the plant's from its SYNCs.
+    p = json.loads((tmp_path / "plant" / "summary_plant.json").read_text())
+    for summary in (s, p):
+        t = summary["timing"]
+        assert t["mode"] == "realtime" and t["executed"] > 0
+        assert sum(t["lateness_histogram"].values()) == t["executed"] + t["skipped"]
+        assert t["misses"] == t["late"] + t["skipped"] == t["lateness_histogram"][">500us"] + \
+            t["lateness_histogram"]["skipped"]
+        assert set(summary["realtime_setup"]) >= {"sched_fifo", "mlockall", "gc", "refused"}
+    assert p["timing"]["lateness_ms"]["p50"] >= 0.0 and p["timing"]["unrecorded"] == 0
+    assert p["plant"]["syncs"] == p["timing"]["executed"]      # every SYNC it handled
 
 
 def test_sigint_to_a_running_cli_leaves_complete_logs(tmp_path):

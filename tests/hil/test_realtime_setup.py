@@ -133,3 +133,23 @@ def test_a_lockstep_run_has_no_realtime_setup(make_session):
 def test_bad_spin_is_refused(make_session, value):
     with pytest.raises(ValueError, match=r"--spin-us must be a number of µs in \[0, 1000\]"):
         make_session(realtime=True, spin_us=value)
+
+
+@pytest.mark.parametrize("extra, match", [(["--spin-us", "5000"], "--spin-us must be"),
+                                          (["--rt-priority", "100"], "--rt-priority must be")])
+def test_bad_realtime_options_are_one_line_and_write_nothing(tmp_path, capsys, extra, match):
+    from qcar.cli.hil import main
+
+    out = tmp_path / "run"
+    assert main(["--controller", "velocity:-3000", "--duration", "0.1", "--no-gate", "--quiet",
+                 "--realtime", "--log-dir", str(out), *extra]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and match in err[0]
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_no_mlock_leaves_memory_alone(make_session, monkeypatch):
+    monkeypatch.setattr(rtsetup, "mlockall", lambda flags: pytest.fail("mlockall called"))
+    summary = make_session(duration=0.05, realtime=True, lock_memory=False).run()
+    assert summary["realtime_setup"]["mlockall"] == {"requested": False, "applied": False,
+                                                     "error": None}
