@@ -90,6 +90,7 @@ def figures(summary: dict) -> dict:
     out["setup"] = ({"sched_fifo": setup["sched_fifo"]["applied"] or setup["sched_fifo"]["error"],
                      "mlockall": setup["mlockall"]["applied"] or setup["mlockall"]["error"]}
                     if setup else summary.get("scheduling"))
+    out["faults"] = "; ".join(f"{f['kind']} at tick {f['tick']}" for f in summary["faults"])
     if "fault_counts" in summary and "sensor_frames_lost" in summary["fault_counts"]:
         out["sensor_frames_lost"] = summary["fault_counts"]["sensor_frames_lost"]
     return out
@@ -100,21 +101,25 @@ def in_process(cls, duration, log_dir, priority):
 
 
 def across_processes(package, path, duration, log_dir, priority):
-    """Plant and controller processes on a python-can-remote server served from this process."""
-    # The server's threads take the scheduling of the thread that starts them: SCHED_FIFO too.
-    with RealtimeSetup(priority, collect=False):
+    """Plant and controller processes on a python-can-remote server served from this process.
+
+    Every hop of a cycle is set up as the nodes are: the server's threads take SCHED_FIFO from
+    the thread that starts them, and this process's memory is locked and its garbage collector
+    off while they relay (a full collection of this process's heap would stall every frame).
+    """
+    with RealtimeSetup(priority, lock_memory=True, collect=True):
         server = RemoteServer().start()
-    try:
-        cmd = [sys.executable, __file__, "--node-process", "--duration", str(duration),
-               "--rt-priority", str(priority), "--bus", server.spec]
-        if package is not None:
-            cmd += ["--package", package, "--package-path", str(path)]
-        procs = [subprocess.Popen(cmd + ["--role", role, "--log-dir", str(log_dir / role)])
-                 for role in ("plant", "controller")]
-        for proc in procs:
-            proc.wait(timeout=duration * 3 + 120)
-    finally:
-        server.stop()
+        try:
+            cmd = [sys.executable, __file__, "--node-process", "--duration", str(duration),
+                   "--rt-priority", str(priority), "--bus", server.spec]
+            if package is not None:
+                cmd += ["--package", package, "--package-path", str(path)]
+            procs = [subprocess.Popen(cmd + ["--role", role, "--log-dir", str(log_dir / role)])
+                     for role in ("plant", "controller")]
+            for proc in procs:
+                proc.wait(timeout=duration * 3 + 120)
+        finally:
+            server.stop()
     ctrl = json.loads((log_dir / "controller" / "summary.json").read_text())
     plant = json.loads((log_dir / "plant" / "summary_plant.json").read_text())
     return {**figures(ctrl), "plant_process": figures(plant)}

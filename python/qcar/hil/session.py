@@ -287,9 +287,10 @@ class Session:
         ended, error = "error", None
         with _StopSignals() as self._signals:
             try:
+                self._begin_realtime()    # before a node shows itself on the bus
                 self._open_logs_and_nodes(plant_bus, ctrl_bus)
                 self._write_summary("running", None, started, 0.0)
-                ended = self._run_loop()
+                ended = self._loop()
                 error = self._why
             except KeyboardInterrupt as exc:          # Ctrl-C, or Stopped by a signal
                 ended = "interrupted"
@@ -342,14 +343,15 @@ class Session:
             self.sync_arrivals = self.plant_node.sync_timing = SyncArrivals(
                 self.Ts, self.n_ticks + _EXTRA_CYCLES, SYNC_COUNTER_MAX)
 
-    def _run_loop(self) -> str:
-        """The loop under the real-time set-up (SCHED_FIFO, memory locked, no gc: rtsetup), which
-        lasts through the stop sequence and ends in _shutdown once the drive is off."""
+    def _begin_realtime(self) -> None:
+        """The real-time set-up (SCHED_FIFO, memory locked, no gc: rtsetup) of the loop and the
+        stop sequence; it ends in _shutdown once the drive is off. It is made before the nodes
+        announce themselves: locking the memory of a process takes ~1 s on a loaded machine, and
+        the other side's SYNCs must not wait for it."""
         self._rt = RealtimeSetup(self.rt_priority, self.lock_memory, collect=self.realtime)
         self._rt.__enter__()
         self._rt_active = True
         self.scheduling = self._rt.scheduling
-        return self._loop()
 
     def _end_realtime(self) -> None:
         if self._rt_active:
