@@ -2,7 +2,7 @@
 revision's, in-process and across processes, in one run.
 
     .venv/bin/python bench/bench_realtime.py --baseline REV [--duration 60] [--rt-priority 10]
-                                             [--busy-cpu 1] [--json FILE]
+                                             [--busy-cpu 1] [--stall-seconds 10] [--json FILE]
 
 A spinning process pinned to ``--busy-cpu`` (os.sched_setaffinity) runs for the whole benchmark.
 Four real-time runs of ``--duration`` s follow one another: in-process (both nodes in this
@@ -17,7 +17,9 @@ and the real-time set-up (SCHED_FIFO, mlockall); across processes the plant proc
 timing where it has one. The load average and the hypervisor's steal time (/proc/stat) of each
 run are printed with the figures: on a virtual machine a vCPU the host takes away stalls even a
 SCHED_FIFO loop, and the machine may be shared, so the figures of one run are the ones to
-compare.
+compare. Last, ``--stall-seconds`` of a SCHED_FIFO busy loop measure the machine's own floor:
+the share of 1 ms periods in which the loop was held off for more than 0.5 ms although nothing
+in the machine had a higher priority (no loop can miss fewer ticks than that).
 """
 from __future__ import annotations
 
@@ -41,6 +43,7 @@ ROAD = "iso8608:C"
 CONTROLLER = "velocity:-3000"
 ROOT = Path(__file__).resolve().parent.parent
 NO_LIMIT = MAX_LIMIT_CYCLES     # sensor-loss and watchdog cycles: a miss must not end the run
+MISS_GAP = 500_000             # [ns] a stall longer than this makes a 1 kHz tick miss
 BUSY = "import os, sys\nos.sched_setaffinity(0, {int(sys.argv[1])})\nwhile True:\n    pass\n"
 
 
@@ -149,6 +152,30 @@ def steal_percent(before: list[int], after: list[int]) -> float:
     return 100.0 * (after[7] - before[7]) / total if total else 0.0
 
 
+def machine_stalls(seconds: float, priority: int) -> dict:
+    """The machine's own floor: a SCHED_FIFO busy loop (in bursts of 0.3 s, 30 % of the time, far
+    from the RT throttle) records every gap of more than MISS_GAP between two clock readings, i.e.
+    every time the loop did not run although nothing in the machine had a higher priority (the
+    hypervisor took the vCPU, an interrupt, a non-preemptible stretch of the kernel). A stall of
+    that length in a 1 ms period makes the period's tick miss, whatever the loop does."""
+    gaps, spun = [], 0
+    with RealtimeSetup(priority, collect=False):
+        now = time.perf_counter_ns
+        while spun < seconds * 1e9:
+            end = now() + 300_000_000
+            last = now()
+            while last < end:
+                t = now()
+                if t - last > MISS_GAP:
+                    gaps.append(t - last)
+                last = t
+            spun += 300_000_000
+            time.sleep(0.7)
+    return {"spun_s": spun * 1e-9, "stalls": len(gaps),
+            "stall_percent_of_1ms_periods": 100.0 * len(gaps) / (spun * 1e-6),
+            "longest_ms": max(gaps) * 1e-6 if gaps else 0.0}
+
+
 def print_table(results: dict, rev: str) -> None:
     print(f"{'':44s} {'misses %':>9s} {'late':>5s} {'skipped':>7s} {'p50 ms':>7s} "
           f"{'p99 ms':>7s} {'max ms':>7s} {'steal %':>7s}")
@@ -169,6 +196,8 @@ def main():
     ap.add_argument("--duration", type=float, default=60.0, help="seconds per run (60)")
     ap.add_argument("--rt-priority", type=int, default=10, help="SCHED_FIFO priority (10)")
     ap.add_argument("--busy-cpu", type=int, default=1, help="CPU of the busy process (1)")
+    ap.add_argument("--stall-seconds", type=float, default=10.0,
+                    help="seconds of busy loop in the machine-stall measurement (10)")
     ap.add_argument("--json", help="also write the figures to this file")
     for name in ("--node-process", "--role", "--bus", "--log-dir", "--package", "--package-path"):
         ap.add_argument(name, help=argparse.SUPPRESS,
@@ -204,6 +233,8 @@ def main():
                 results[name]["load_after"] = load()
                 print(f"{name.replace('baseline', args.baseline)} ({time.perf_counter() - t:.0f} s "
                       f"wall): {json.dumps(results[name])}", flush=True)
+        results["machine_stalls"] = machine_stalls(args.stall_seconds, args.rt_priority)
+        print(f"machine stalls of a SCHED_FIFO busy loop: {json.dumps(results['machine_stalls'])}")
     finally:
         busy.kill()
         busy.wait()
