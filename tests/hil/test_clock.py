@@ -93,9 +93,24 @@ def test_overruns_are_counted_and_skipped_never_caught_up():
     assert stats["lateness_histogram"]["200-500us"] == 1      # slot 13
 
 
-def test_a_late_wake_up_is_a_late_tick_not_a_skip():
+def test_a_wake_up_later_than_max_late_skips_its_slot():
+    # Sleeps 5 and 20 (the waits of slots 5 and 20) end 0.7 ms after their deadlines: those
+    # slots are skipped and the next ones run on time; no tick starts more than 0.5 ms late.
     sim = SimClock(read_ns=100, overshoot=lambda i: int(0.9 * MS) if i in (5, 20) else 0)
     clock = clock_on(sim, n=50)
+    starts = run(clock, sim, lambda k: int(0.1 * MS))
+    assert list(starts) == [k for k in range(50) if k not in (5, 20)]
+    assert clock.skipped == clock.overruns == 2 and clock.late == 0
+    assert starts[6] - (clock.t0_ns + 6 * MS) < 1000
+    stats = clock.stats()
+    assert stats["misses"] == 2 and stats["lateness_histogram"]["skipped"] == 2
+    assert stats["lateness_ms"]["max"] < 0.01
+
+
+def test_ticks_late_beyond_the_miss_threshold_are_counted_as_late():
+    # With max_late above the miss threshold a tick may run late enough to be a miss.
+    sim = SimClock(read_ns=100, overshoot=lambda i: int(0.9 * MS) if i in (5, 20) else 0)
+    clock = clock_on(sim, n=50, max_late=0.8e-3, miss_threshold=0.5e-3)
     starts = run(clock, sim, lambda k: int(0.1 * MS))
     assert list(starts) == list(range(50))
     assert clock.late == 2 and clock.skipped == 0

@@ -12,7 +12,9 @@ Both clocks are iterables of slot indices k (SYNC k is due at ``t0 + k*Ts``).
   next slot's deadline is an *overrun*: every slot whose deadline passed more than ``max_late``
   ago is skipped, and the loop goes on with the first one after them -- at once if its deadline
   passed less than ``max_late`` ago, else at its deadline (ros2_control's controller manager
-  skips to the next deadline ahead in the same way) -- never a burst of catch-up ticks.
+  skips to the next deadline ahead in the same way) -- never a burst of catch-up ticks. A wait
+  that itself ends more than ``max_late`` late (the machine held the loop off) is an overrun
+  too: no tick starts later than that after its deadline.
 * :class:`SyncArrivals` records when a node that has no clock of its own (the plant process)
   handled each SYNC, against the slot grid the SYNC counter gives.
 
@@ -92,7 +94,8 @@ class RealtimeClock:
     ``now_ns`` (integer nanoseconds, monotonic) and ``sleep`` (seconds) are injectable so the
     pacing can be tested on a simulated clock. Attributes read during the run (counters only):
     ``executed``, ``skipped``, ``overruns`` (events, each skipping one slot or more), ``late``
-    (executed ticks later than ``miss_threshold``), ``last_lateness_ns``.
+    (executed ticks later than ``miss_threshold``; none while ``max_late`` is at most it),
+    ``last_lateness_ns``.
     """
 
     realtime = True
@@ -155,6 +158,8 @@ class RealtimeClock:
             while t < deadline:
                 t = now()
             late = t - deadline
+            if late > max_late_ns:
+                continue        # the wait itself ended too late (a stall): an overrun, as above
             lateness[self.executed] = late
             self.last_lateness_ns = late
             self.executed += 1
