@@ -30,6 +30,7 @@ import qcar
 from qcar.hil.bus import RemoteServer
 from qcar.hil.rtsetup import RealtimeSetup
 from qcar.hil.session import Session
+from qcar.plant.run import MAX_LIMIT_CYCLES
 
 ROAD = "iso8608:C"
 CONTROLLER = "velocity:-3000"
@@ -101,7 +102,7 @@ def timing_figures(summary, controller_csv):
 
 def realtime_in_process(p, road, duration, log_dir, priority):
     session = Session(params=p, mass=45.0, road=road, duration=duration, log_dir=log_dir,
-                      realtime=True, sensor_loss_cycles=10**9, watchdog_cycles=10**9,
+                      realtime=True, sensor_loss_cycles=MAX_LIMIT_CYCLES, watchdog_cycles=MAX_LIMIT_CYCLES,
                       rt_priority=priority,
                       controller=qcar.controllers.parse_controller_spec(CONTROLLER))
     summary = session.run()
@@ -110,8 +111,8 @@ def realtime_in_process(p, road, duration, log_dir, priority):
 
 def realtime_across_processes(duration, log_dir, priority):
     cli = ["--controller", CONTROLLER, "--road", ROAD, "--duration", str(duration), "--no-gate",
-           "--quiet", "--realtime", "--sensor-loss-cycles", str(10**9),
-           "--watchdog-cycles", str(10**9), "--rt-priority", str(priority)]
+           "--quiet", "--realtime", "--sensor-loss-cycles", str(MAX_LIMIT_CYCLES),
+           "--watchdog-cycles", str(MAX_LIMIT_CYCLES), "--rt-priority", str(priority)]
     # The server's threads inherit SCHED_FIFO from the thread that starts them, like the two
     # node processes get it from --realtime: every hop of a cycle is then real-time scheduled.
     with RealtimeSetup(priority, collect=False):
