@@ -30,7 +30,7 @@ def test_lfr_with_delta_substituted_is_the_rig_with_added_damping(rig, m):
     for d_add in (0.0, 300.0, 12300.0, 0.9 * fm.d_max):
         df = float(fm.delta(d_add, lever))
         assert -1.0 - 1e-12 <= df <= 1.0
-        got = plant.sys.evaluate({U.FR: df})
+        got = plant.sys.evaluate({U.FR: df, U.FRD: np.zeros((1, 1))})
         A, B, Cm, D = _rig_matrices(rig, m, d_add)
         scale = np.abs(A).max()
         assert np.abs(np.asarray(got.A) - A).max() <= 1e-9 * scale, d_add
@@ -46,7 +46,7 @@ def test_reduced_lfr_with_friction_at_minus_one_is_the_friction_free_lfr(rig):
     """delta_f = -1 (no added damping) gives the reduced LFR without the screening channel."""
     off = U.plant_lfr(rig, SMALL.replace(friction=False))
     on = U.plant_lfr(rig, SMALL)
-    assert on.sizes == {**off.sizes, U.FR: 1} and U.FR not in off.sys.uncertainty
+    assert on.sizes == {**off.sizes, U.FR: 1, U.FRD: 1} and U.FR not in off.sys.uncertainty
     for d in (-1.0, 0.0, 1.0):
         a, b = on.at(delta=d, df=-1.0), off.at(delta=d)
         for x, y in ((a.A, b.A), (a.B, b.B), (a.C, b.C), (a.D, b.D)):
@@ -99,8 +99,9 @@ def test_screening_verdict_matches_the_rig_with_added_damping(rig):
     """Without actuator-input uncertainty (so the verdict is about the parameters alone): at
     R = -14000 and 104.5-105.5 kg the friction-free mu certifies, the screening refuses, and the
     linearised rig confirms both: stable without added damping, unstable at added dampings inside
-    the screening's range from about the analysis's destabilising point on; at R = -12500 the screening
-    certifies and no added damping of the grid destabilises the rig."""
+    the screening's range from about the analysis's destabilising point on; at R = -10000 the screening
+    (with the describing function's error disc) certifies and no added damping of the grid
+    destabilises the rig."""
     spec = SMALL.replace(input_unc=0.0)
     off = U.analyse_gain(rig, spec.replace(friction=False), -14000.0)
     on = U.analyse_gain(rig, spec, -14000.0)
@@ -111,13 +112,13 @@ def test_screening_verdict_matches_the_rig_with_added_damping(rig):
     bad = _unstable_on_grid(rig, 105.0, -14000.0, on.friction_d_max)
     # the destabilising point is where the loop turns unstable: the grid's first unstable damping
     assert bad and abs(np.log(min(bad) / w["d_add"])) < np.log(1.5)
-    ok = U.analyse_gain(rig, spec, -12500.0)
+    ok = U.analyse_gain(rig, spec, -10000.0)
     assert ok.robustly_stable
     # the map's end (a scaling of 1/rho reaches d_add = infinity) bounds mu below
     assert ok.friction_rho <= ok.mu_upper_peak < 1
-    assert ok.summary(gain=-12500.0)["friction_mu_floor"] == ok.friction_rho
-    assert not _unstable_on_grid(rig, 105.0, -12500.0, ok.friction_d_max)
-    assert ok.summary(gain=-12500.0)["friction"] == U.FRICTION_MODEL
+    assert ok.summary(gain=-10000.0)["friction_mu_floor"] == ok.friction_rho
+    assert not _unstable_on_grid(rig, 105.0, -10000.0, ok.friction_d_max)
+    assert ok.summary(gain=-10000.0)["friction"] == U.FRICTION_MODEL
     assert off.summary(gain=-14000.0)["friction"] == "none"
 
 
@@ -172,7 +173,7 @@ def test_sampled_data_range_keeps_the_zoh_model_true(rig):
 
     def radii(plant, df):
         cl = U.discrete_closed_loop(rig, plant, SMALL, ctrl)
-        vals = {U.TP: 0.0, U.FR: df, U.DACT: np.zeros((1, 1))}
+        vals = {U.TP: 0.0, U.FR: df, U.DACT: np.zeros((1, 1)), U.FRD: np.zeros((1, 1))}
         held = cl.evaluate({k: v for k, v in vals.items() if k in cl.uncertainty})
         exact = U.exact_discrete_loop(rig, plant, SMALL, ctrl, {U.TP: 0.0, U.FR: df})
         return (np.abs(np.linalg.eigvals(np.asarray(held.A))).max(), np.abs(np.linalg.eigvals(exact)).max())

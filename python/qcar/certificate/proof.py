@@ -134,10 +134,10 @@ def verify_proof(claims: dict, params, controller=None) -> dict:
     if chk.upper > claimed * (1 + 1e-9):
         raise CertificateError(f"the stored proof proves μ <= {chk.upper:.6g}, above the claimed "
                                f"{claimed}: the claims do not hold")
-    if claims_spec(params, claims["uncertainty"]).friction:   # the screening's other half: the stuck strut
-        locked = U.locked_mode(params, claims_spec(params, claims["uncertainty"]), controller)
-        if not locked.stable:
-            raise CertificateError(f"the locked strut's mode is not stable for this rig and controller "
-                                   f"({locked.summary()}): not proved")
+    # the friction model's other checks, re-done: the stuck strut, and the absolute-stability test's
+    # LMIs solved again (numpy-verified) when the claims name it
+    problems = U.friction_problems(params, claims_spec(params, claims["uncertainty"]), controller)
+    if problems:
+        raise CertificateError(f"{problems[0]}: not proved")
     _VERIFIED[key] = {"mu_upper": chk.upper, "n_intervals": chk.n_intervals}
     return _VERIFIED[key]

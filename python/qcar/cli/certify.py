@@ -106,7 +106,8 @@ def _fill_from_provenance(args, ctrl) -> list[str]:
 def _uncertainty_line(spec, ctrl, taken) -> str:
     lo, hi = spec.m_range
     text = (f"m_C in [{lo:g}, {hi:g}] kg, param_unc {spec.eta_c:g}, input_unc {spec.input_unc:g}, "
-            f"{spec.lfr} LFR" + (f" (order {spec.order})" if spec.lfr == "paper" else ""))
+            f"{spec.lfr} LFR" + (f" (order {spec.order})" if spec.lfr == "paper" else "")
+            + f", friction {spec.friction_name()}")
     if taken:
         text += f" ({', '.join(taken)} from {ctrl.source}'s [provenance])"
     return text
@@ -146,6 +147,10 @@ def run(args) -> int:
     options.check_freqs(args.freqs, certificate.MAX_FREQS)
     taken = _fill_from_provenance(args, ctrl)
     spec = options.uncertainty_spec(args, p)
+    try:
+        qcar.uncertainty.check_friction_test(spec, ctrl)
+    except ValueError as exc:
+        raise UsageError(f"--friction absstab --controller {args.controller}: {exc}") from None
     limits = options.safety_limits(args)
     policy = _policy(args, p)
     try:

@@ -46,6 +46,11 @@ def add_arguments(parser) -> None:
     parser.add_argument("--workers", type=int, default=2, metavar="N", help="worker processes of --scheduler local (2)")
 
 
+def _note(text: str) -> None:
+    """A progress line of the friction test on stderr (stdout stays the result, or the JSON)."""
+    print(f"qcar mu: {text}", file=sys.stderr, flush=True)
+
+
 def _gain(text) -> float:
     try:
         R = float(text)
@@ -95,6 +100,11 @@ def run(args) -> int:
     for R in gains:   # (after every error: a refused command prints one line)
         plausible.check_gain(R, "--gain")
     plausible.check_controllers(ctrls)
+    for c in ctrls:
+        try:
+            U.check_friction_test(spec, c)
+        except ValueError as exc:
+            raise UsageError(f"--friction absstab --controller {c.spec}: {exc}") from None
     if args.scheduler:
         if len(gains) != 1 or ctrls:
             raise UsageError("--scheduler splits the mass range of one --gain R analysis; give exactly one --gain")
@@ -112,12 +122,14 @@ def run(args) -> int:
     results = []
     for R in gains:
         a = with_bar(f"mu, R = {R:g}, {spec.lfr} LFR",
-                     lambda bar: U.analyse_gain(p, spec, R, args.freqs, plant=plant, progress=bar, **sweep_kw))
+                     lambda bar: U.analyse_gain(p, spec, R, args.freqs, plant=plant, progress=bar,
+                                                friction_progress=_note, **sweep_kw))
         results.append((a.summary(gain=R), a))
     Ts = 1e-3
     for c in ctrls:
         a = with_bar(f"mu, {c.spec} at Ts = {Ts:g} s, {spec.lfr} LFR",
-                     lambda bar: U.analyse_controller(p, spec, c, Ts=Ts, freqs=args.freqs, progress=bar, **sweep_kw))
+                     lambda bar: U.analyse_controller(p, spec, c, Ts=Ts, freqs=args.freqs, progress=bar,
+                                                      friction_progress=_note, **sweep_kw))
         results.append((a.summary(gain=getattr(c, "R", None), controller=c.spec, Ts=Ts), a))
     if args.plot:
         from qcar.io.report import plot_mu_bounds
@@ -260,3 +272,10 @@ def _print(o) -> None:
               "screening, mu < 1 is the verdict; --friction off gives the margin of the paper's uncertainty)")
     else:
         print("  friction: none (the seed paper's friction-free model)")
+    ft = o.get("friction_test")
+    if ft is not None and "not_run" in ft:
+        print(f"  friction test (absolute stability): not run ({ft['not_run']})")
+    elif ft is not None:
+        masses = ", ".join(f"{m['m_C']:g} kg {'passed' if m['stable'] else 'FAILED'}" for m in ft["masses"])
+        print(f"  friction test: {ft['test']}: {'passed' if ft['stable'] else 'FAILED'} ({masses}; "
+              f"{ft['proves']}; {ft['seconds']:.1f} s)")

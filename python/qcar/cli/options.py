@@ -160,11 +160,13 @@ def uncertainty_spec(args, p, m_range: tuple | None = None, with_lfr: bool = Tru
     if m_range is None:   # the syntax here, the values in the spec's check below (once)
         m_range = (float(p.payload.m_min), float(p.payload.m_max)) if args.mass is None else _range(args.mass, "--mass")
     kw = {k: getattr(args, k) for k in ("lfr", "order")} if with_lfr else {}
-    friction = getattr(args, "friction", "off") == "on"
+    choice = getattr(args, "friction", "off")
+    friction = choice != "off"
     if friction and p.friction.model == "none":
-        raise UsageError(f"--friction on: the rig {p.source} has friction.model = 'none'; use --friction off")
+        raise UsageError(f"--friction {choice}: the rig {p.source} has friction.model = 'none'; use --friction off")
+    test = "zames-falb" if choice == "absstab" else "none"
     spec = UncertaintySpec(m_range=m_range, eta_c=args.param_unc, eta_d=args.param_unc,
-                           input_unc=args.input_unc, friction=friction, **kw)
+                           input_unc=args.input_unc, friction=friction, friction_test=test, **kw)
     try:
         return spec.check(p)
     except UncertaintyError as exc:
@@ -179,9 +181,12 @@ def add_mu_analysis(parser, freqs: int = 220) -> None:
     frequency grid and the rig."""
     add_mass_range(parser)
     add_uncertainty(parser)
-    parser.add_argument("--friction", choices=("on", "off"), default="on",
-                        help="the strut friction's screening model: an added strut damping 0..D_max N s/m "
-                             "and the locked strut (on, default); off: the seed paper's friction-free model")
+    parser.add_argument("--friction", choices=("on", "screening", "absstab", "off"), default="on",
+                        help="the strut friction's model: screening (= on, the default): an added strut damping "
+                             "0..D_max N s/m with the describing function's error disc, and the locked strut; "
+                             "absstab: the screening and the absolute-stability test of the Coulomb friction "
+                             "(FIR Zames-Falb LMIs at 3 masses of the range; velocity feedback only; minutes); "
+                             "off: the seed paper's friction-free model")
     parser.add_argument("--freqs", type=int, default=freqs, metavar="N",
                         help=f"log-spaced frequencies 1..3000 rad/s (refined around peaks; {freqs})")
     add_rig(parser)

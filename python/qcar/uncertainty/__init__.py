@@ -27,11 +27,14 @@ from .analysis import (
                        analyse,
                        analyse_controller,
                        analyse_gain,
+                       check_friction_test,
+                       friction_problems,
                        gridded_analysis,
                        mu_analysis,
                        worst_parameters,
 )
 from .friction import (
+                       DF_ERROR,
                        FRICTION_CHECK_MASSES,
                        FRICTION_MODEL,
                        FrictionMap,
@@ -70,7 +73,9 @@ from .spec import (
                        DD,
                        FIT_POINTS,
                        FR,
+                       FRD,
                        FRICTION_CLAIMS,
+                       FRICTION_TESTS,
                        LFR_KINDS,
                        MAX_ORDER,
                        TP,
@@ -84,8 +89,8 @@ from .trimfit import EntryFit, TrimData, default_masses, fit_entries, fit_report
 
 __all__ = [
     "UncertaintySpec", "UncertaintyError", "delta_tp", "mass_of", "mean_rates", "LFR_KINDS", "FIT_POINTS",
-    "MAX_ORDER", "TP", "DC", "DD", "DACT", "FR", "FRICTION_CLAIMS",
-    "FRICTION_MODEL", "FRICTION_CHECK_MASSES", "FrictionMap", "friction_map", "with_friction", "locked_strut",
+    "MAX_ORDER", "TP", "DC", "DD", "DACT", "FR", "FRD", "FRICTION_CLAIMS", "FRICTION_TESTS",
+    "FRICTION_MODEL", "FRICTION_CHECK_MASSES", "DF_ERROR", "FrictionMap", "friction_map", "with_friction", "locked_strut",
     "LockedMode", "locked_mode",
     "TrimData", "EntryFit", "system_matrices", "trim_data", "fit_entries", "fit_report", "default_masses",
     "PlantLFR", "paper_lfr", "reduced_lfr", "point_lfr", "plant_lfr", "uncertain_model", "WELL_POSED_RADIUS",
@@ -94,5 +99,5 @@ __all__ = [
     "discrete_closed_loop", "exact_discrete_loop", "OMEGA_RANGE", "continuous_omega", "discrete_omega",
     "DEFAULT_OMEGA",
     "MuAnalysis", "worst_parameters", "analyse", "analyse_gain", "analyse_controller", "mu_analysis",
-    "gridded_analysis", "WORST_UNITS", "SAMPLED_DATA_LOOP_TEXT",
+    "gridded_analysis", "WORST_UNITS", "SAMPLED_DATA_LOOP_TEXT", "check_friction_test", "friction_problems",
 ]

@@ -17,12 +17,12 @@ from qcar.plant.linear import jacobian
 from qcar.plant.params import Params, ParamsError
 from qcar.robust import robstab
 
-from .friction import FRICTION_MODEL, locked_mode, strut_lever
+from .friction import locked_mode, strut_lever
 from .lfr import PlantLFR, plant_lfr, point_lfr
 from .loops import DEFAULT_OMEGA, continuous_omega, controller_plant, discrete_closed_loop, discrete_omega, rs_setup
 from .spec import DACT, DC, DD, FR, TP, UncertaintySpec, mass_of, mean_rates
 
-__all__ = ["MuAnalysis", "worst_parameters", "analyse", "analyse_gain", "analyse_controller", "mu_analysis",
+__all__ = ["MuAnalysis", "worst_parameters", "check_friction_test", "friction_problems", "analyse", "analyse_gain", "analyse_controller", "mu_analysis",
            "gridded_analysis", "WORST_UNITS", "SAMPLED_DATA_LOOP_TEXT"]
 
 # The worst case's values: the normalised deltas and the engineering values they stand for.
@@ -50,6 +50,7 @@ class MuAnalysis:
     locked: object = None           # the friction screening's locked-strut mode (LockedMode), or None
     friction_d_max: float | None = None   # the screening's largest added damping [N s/m]
     friction_rho: float | None = None     # its map's rho: mu >= rho for every gain (the map's end)
+    friction_test: object = None    # the absolute-stability test (friction_absstab.GriddedTest), when run
 
     @property
     def lfr_size(self) -> int:
@@ -57,8 +58,11 @@ class MuAnalysis:
 
     @property
     def robustly_stable(self) -> bool:
-        """mu < 1 and, with the friction screening, the locked strut stable too."""
-        return bool(self.mu_upper_peak < 1 and (self.locked is None or self.locked.stable))
+        """mu < 1 and, with the friction screening, the locked strut stable too (and, when the spec
+        asks for it, the friction's absolute-stability test passed)."""
+        test_ok = self.spec is None or self.spec.friction_test == "none" or (
+            self.friction_test is not None and self.friction_test.stable)
+        return bool(self.mu_upper_peak < 1 and (self.locked is None or self.locked.stable) and test_ok)
 
     def summary(self, gain=None, controller=None, Ts: float | None = None) -> dict:
         """What qcar mu reports (its --json object without the curves): the verdict, the peaks,
@@ -75,7 +79,10 @@ class MuAnalysis:
                    fit_max_rel_error=self.fit_max_rel_error, nominally_stable=bool(self.result.nominally_stable),
                    n_frequencies=int(len(self.omega)), guarantee=getattr(self.result, "guarantee", "grid points only"),
                    worst_units=dict(WORST_UNITS))
-        out["friction"] = FRICTION_MODEL if spec.friction else "none"
+        out["friction"] = spec.friction_name()
+        if spec.friction_test != "none":
+            out["friction_test"] = (self.friction_test.summary() if self.friction_test is not None else
+                                    {"stable": False, "not_run": "mu >= 1 or the locked strut unstable: refused without it"})
         if self.locked is not None:
             out["locked_strut"] = self.locked.summary()
             out["friction_d_add_max"] = self.friction_d_max
@@ -104,24 +111,61 @@ def worst_parameters(p: Params, spec: UncertaintySpec, destab: dict, fmap=None) 
 
 def analyse(p: Params, spec: UncertaintySpec, R, kind: str | None = None, omega=None,
             plant: PlantLFR | None = None, Ts: float = 1e-3, pade_order: int = 1, fixed=(), progress=None,
-            **sweep_kw) -> MuAnalysis:
+            friction_progress=None, **sweep_kw) -> MuAnalysis:
     """Robust stability of F_act = R z_C_dot over spec.m_range with the trim-point LFR
     (kind "paper" or "reduced"; None: the spec's); ``fixed`` names atoms held in range (skew
     mu); sweep_kw go to qcar.robust.mu_sweep (e.g. refine_rounds).  The result's destabilizing
     values are the parameters' (delta_TP, delta_c, delta_d: worst_parameters), not Delta_act's
-    all-pass."""
+    all-pass. ``friction_progress(text)``: told of the friction test's masses (spec.friction_test)."""
     spec = spec.with_lfr(kind).check(p)
     plant = plant or plant_lfr(p, spec)
     cl = rs_setup(p, plant, spec, R, Ts=Ts, pade_order=pade_order)
     omega = DEFAULT_OMEGA if omega is None else np.asarray(omega, float)
     res = robstab(cl, omega, fixed=fixed, progress=progress, dynamic_values=False, **sweep_kw)
-    return mu_analysis(p, spec, plant, omega, res)
+    return mu_analysis(p, spec, plant, omega, res, gain=R, progress=friction_progress)
 
 
-def mu_analysis(p, spec, plant, omega, res, ctrl=None) -> MuAnalysis:
+def check_friction_test(spec: UncertaintySpec, ctrl=None) -> None:
+    """ParamsError unless the spec's friction test can judge the controller ``ctrl`` (None: a gain)."""
+    from qcar.plant.controllers import VelocityFeedback
+
+    if spec.friction_test != "none" and not (ctrl is None or isinstance(ctrl, VelocityFeedback)):
+        raise ParamsError(f"friction test {spec.friction_test!r}: the absolute-stability test covers velocity "
+                          f"feedback (velocity:R) only, not {getattr(ctrl, 'spec', ctrl)!r}; use the screening")
+
+
+def _friction_test(p, spec, gain, progress):
+    from .friction_absstab import gridded_test
+
+    return gridded_test(p, spec.m_range, float(gain), progress=progress)
+
+
+def friction_problems(p: Params, spec: UncertaintySpec, ctrl) -> list[str]:
+    """What fails of the friction model's checks besides μ, re-done from scratch (the certificate's
+    verification): the locked strut's mode and, when the spec names it, the absolute-stability
+    test (its LMIs solved again and numpy-verified). [] when all hold or there is no friction."""
+    if not spec.friction:
+        return []
+    locked = locked_mode(p, spec, ctrl)
+    if not locked.stable:
+        return [f"the locked strut's mode is not stable for this rig and controller ({locked.summary()})"]
+    if spec.friction_test != "none":
+        try:
+            check_friction_test(spec, ctrl)
+        except ParamsError as exc:
+            return [str(exc)]
+        test = _friction_test(p, spec, ctrl.R, None)
+        if not test.stable:
+            bad = next(v for v in test.verdicts if not v.stable)
+            return [f"the friction's absolute-stability test fails at m_C = {bad.m_C:g} kg ({bad.result.reason})"]
+    return []
+
+
+def mu_analysis(p, spec, plant, omega, res, ctrl=None, gain=None, progress=None) -> MuAnalysis:
     """The MuAnalysis (μ peaks, worst parameters in engineering units) of robstab's result; with
     the friction screening also the locked strut's mode of the controller ``ctrl`` (None: a
-    static gain)."""
+    static gain) and, when the spec asks for it and μ < 1, the friction's absolute-stability
+    test of the gain ``gain`` (``progress(text)``: told of each mass's LMI)."""
     sw = res.sweep
     sizes = {**plant.sizes, **_act_sizes(spec)}
     about = dict(spec=spec, lfr=plant.kind, fit_max_rel_error=max((r["max_rel"] for r in plant.report), default=0.0))
@@ -131,9 +175,13 @@ def mu_analysis(p, spec, plant, omega, res, ctrl=None) -> MuAnalysis:
     if sw is None:  # nominally unstable: mu is infinite at delta = 0
         return MuAnalysis(math.inf, math.inf, math.nan, worst_parameters(p, spec, {}, fm), sizes, omega,
                           np.full(len(omega), np.inf), np.full(len(omega), np.inf), res, **about)
-    return MuAnalysis(1 / res.lower if res.lower > 0 else math.inf, 1 / res.upper if res.upper > 0 else 0.0,
-                      res.critical_frequency, worst_parameters(p, spec, res.destabilizing, fm), sizes, sw.omega,
-                      sw.upper, sw.lower, res, **about)
+    out = MuAnalysis(1 / res.lower if res.lower > 0 else math.inf, 1 / res.upper if res.upper > 0 else 0.0,
+                     res.critical_frequency, worst_parameters(p, spec, res.destabilizing, fm), sizes, sw.omega,
+                     sw.upper, sw.lower, res, **about)
+    if spec.friction_test != "none" and out.mu_upper_peak < 1 and out.locked is not None and out.locked.stable:
+        R = gain if gain is not None else getattr(ctrl, "R", None)
+        out.friction_test = _friction_test(p, spec, R, progress)
+    return out
 
 
 def _act_sizes(spec):
@@ -155,25 +203,27 @@ def gridded_analysis(p: Params, spec: UncertaintySpec, R, masses, omega=None, Ts
 def analyse_controller(p: Params, spec: UncertaintySpec, ctrl, kind: str | None = None, omega=None,
                        plant: PlantLFR | None = None, Ts: float = 1e-3, pade_order: int = 1,
                        order: int | None = None, fixed=(), progress=None, freqs: int | None = None,
-                       **sweep_kw) -> MuAnalysis:
+                       friction_progress=None, **sweep_kw) -> MuAnalysis:
     """Robust stability of any qcar.controllers controller (velocity feedback, a state-space
     file, passive) on the sampled-data loop over spec.m_range; robstab on the unit circle.
     kind, order: the LFR's (None: the spec's); ``freqs``: that many frequencies from 1 rad/s to
     just below Nyquist (discrete_omega) unless ``omega`` is given."""
     spec = spec.with_lfr(kind, order).check(p)
+    check_friction_test(spec, ctrl)
     plant = plant or controller_plant(p, spec, ctrl, Ts=Ts)
     if omega is None and freqs is not None:
         omega = discrete_omega(Ts, freqs)
     cl = discrete_closed_loop(p, plant, spec, ctrl, Ts, pade_order)
     omega = discrete_omega(Ts) if omega is None else np.asarray(omega, float)
     res = robstab(cl, omega, fixed=fixed, progress=progress, **sweep_kw)
-    return mu_analysis(p, spec, plant, omega, res, ctrl)
+    return mu_analysis(p, spec, plant, omega, res, ctrl, progress=friction_progress)
 
 
 def analyse_gain(p: Params, spec: UncertaintySpec, R: float, freqs: int = 220, plant: PlantLFR | None = None,
-                 progress=None, **sweep_kw) -> MuAnalysis:
+                 progress=None, friction_progress=None, **sweep_kw) -> MuAnalysis:
     """Robust stability of the velocity feedback F_act = R z_C_dot as the paper analyses it (the
     digital loop as a 1.5 Ts Pade delay) on ``freqs`` log-spaced frequencies over OMEGA_RANGE
     (refined around the peaks). ``plant``: the spec's plant LFR if already built (it does not
     depend on R)."""
-    return analyse(p, spec, R, plant=plant, omega=continuous_omega(freqs), progress=progress, **sweep_kw)
+    return analyse(p, spec, R, plant=plant, omega=continuous_omega(freqs), progress=progress,
+                   friction_progress=friction_progress, **sweep_kw)

@@ -31,15 +31,21 @@ import numpy as np
 
 from qcar.plant.linear import INPUTS, jacobian, trim
 from qcar.plant.params import Params, ParamsError
-from qcar.robust import UncertainSystem, UReal, as_uncertain, lft
+from qcar.robust import UncertainSystem, UReal, as_uncertain, lft, ultidyn
 
-from .spec import FR, UncertaintySpec
+from .spec import FR, FRD, FRICTION_CLAIMS, UncertaintySpec
 
-__all__ = ["FRICTION_MODEL", "FRICTION_CHECK_MASSES", "FrictionMap", "friction_map", "with_friction",
+__all__ = ["FRICTION_MODEL", "FRICTION_CHECK_MASSES", "DF_ERROR", "FrictionMap", "friction_map", "with_friction",
            "locked_strut", "LockedMode", "locked_mode", "strut_lever"]
 
 # the name the certificate's claims give the screening model (claims.uncertainty.friction)
-FRICTION_MODEL = "strut-damping-screening"
+FRICTION_MODEL = FRICTION_CLAIMS[True]
+# The describing function's error disc: the relative RMS of a square wave's harmonics above its
+# fundamental, sqrt(pi^2 / 8 - 1). The Coulomb force of a slipping strut is that square wave; the
+# equivalent damping keeps only its fundamental, and what the rest (and the stick phases, the
+# Stribeck excess above F_coul and its lag) does to the first harmonic of the loop is covered as a
+# complex relative error of this size on the added damping (docs/uncertain-model.md, section 2.1).
+DF_ERROR = math.sqrt(math.pi ** 2 / 8 - 1)
 FRICTION_CHECK_MASSES = 41   # masses of the locked mode's check (the locked rig's coefficients)
 
 
@@ -122,6 +128,8 @@ def with_friction(p: Params, spec: UncertaintySpec, sys: UncertainSystem, inputs
     # F_f = -sign(l_S') g phi_dot with g = g0 (1 + delta) / (1 - rho delta) = g0 + r^2 delta / (1 - rho delta)
     K = UncertainSystem(np.zeros((0, 0)), np.zeros((0, 2)), np.zeros((2, 0)),
                         np.array([[fm.rho, r], [-fm.sign * r, -fm.sign * g0]]), [(UReal(FR, 0.0, -1.0, 1.0), 1, 1)])
+    # the describing function's error: F_f (1 + DF_ERROR Delta_f), ||Delta_f||_inf <= 1
+    K = (1 + DF_ERROR * ultidyn(FRD, (1, 1))) * K
     return lft(P, K), fm
 
 

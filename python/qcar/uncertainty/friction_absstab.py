@@ -18,6 +18,7 @@ sampled at t_k (a discrete-time Lur'e system at the controller's rate).
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,7 +27,7 @@ from qcar.plant.linear import delayed_lag2, jacobian
 from qcar.plant.params import Params, ParamsError
 from qcar.robust.absstab import AbsStabResult, absolute_stability, l2_gain, linear_gain_limit
 
-__all__ = ["STEPS", "friction_loop", "coulomb_slope", "friction_test", "FrictionVerdict", "certified_limit",
+__all__ = ["STEPS", "TEST_MASSES", "TEST_ORDER", "GriddedTest", "gridded_test", "friction_loop", "coulomb_slope", "friction_test", "FrictionVerdict", "certified_limit",
            "linear_limit", "added_damping_limit"]
 
 
@@ -223,3 +224,51 @@ def added_damping_limit(p: Params, m_C: float, slope: float | None = None, lo: f
         return bool(np.max(np.abs(np.linalg.eigvals(np.asarray(G.A)))) < 1.0) and linear_gain_limit(G, k) is None
 
     return _bisect(ok, lo, 0.0, tol)
+
+
+TEST_MASSES = 3   # the gridded test's masses: the ends and the middle of the range
+TEST_ORDER = 4    # its FIR Zames-Falb order (one LMI of about 40 states per mass)
+
+
+@dataclass(frozen=True)
+class GriddedTest:
+    """The Zames-Falb test of one gain at the grid masses of a range, in order; it stops at the
+    first mass that fails (``verdicts`` then ends there)."""
+
+    R: float
+    masses: tuple
+    verdicts: tuple          # FrictionVerdict per mass tested
+    seconds: float
+
+    @property
+    def stable(self) -> bool:
+        return len(self.verdicts) == len(self.masses) and all(v.stable for v in self.verdicts)
+
+    def summary(self) -> dict:
+        per = [{"m_C": v.m_C, "stable": v.stable, "lmi_margin": float(v.result.margin),
+                "lmi_max_eig": float(v.result.lmi_max_eig), "reason": v.result.reason} for v in self.verdicts]
+        return {"test": f"zames-falb FIR order {TEST_ORDER}, slope F_coul/eps, step Ts/{STEPS}",
+                "stable": self.stable, "gridded_at_kg": [float(m) for m in self.masses], "masses": per,
+                "seconds": round(self.seconds, 2), "proves": "gridded at these masses only (no cover in mass)"}
+
+
+def gridded_test(p: Params, m_range, R: float, order: int = TEST_ORDER, n: int = TEST_MASSES,
+                 progress=None) -> GriddedTest:
+    """The absolute-stability test of velocity feedback R at ``n`` masses spread over ``m_range``
+    (the ends first: the limits of velocity feedback move monotonically with the payload, so a
+    failing end is found with the fewest LMIs); ``progress(text)`` is told of each mass."""
+    lo, hi = (float(m) for m in m_range)
+    grid = np.linspace(lo, hi, n) if n > 1 else np.array([0.5 * (lo + hi)])
+    order_of_test = sorted(range(len(grid)), key=lambda i: (i not in (0, len(grid) - 1), i))
+    t0, done = time.perf_counter(), []
+    for i in order_of_test:
+        t = time.perf_counter()
+        v = friction_test(p, float(grid[i]), R, "zames-falb", order=order)
+        done.append(v)
+        if progress is not None:
+            progress(f"friction test (Zames-Falb, order {order}) at m_C = {grid[i]:g} kg: "
+                     f"{'passed' if v.stable else 'FAILED'} in {time.perf_counter() - t:.1f} s")
+        if not v.stable:
+            break
+    done.sort(key=lambda v: v.m_C)
+    return GriddedTest(float(R), tuple(float(m) for m in grid), tuple(done), time.perf_counter() - t0)

@@ -20,7 +20,7 @@ from qcar.plant.params import Params
 from qcar.robust import UncertainSystem, UReal
 
 from .friction import with_friction
-from .spec import DC, DD, FR, TP, UncertaintySpec, delta_tp
+from .spec import DC, DD, FR, FRD, TP, UncertaintySpec, delta_tp
 from .trimfit import EntryFit, TrimData, default_masses, fit_entries, fit_report, system_matrices, trim_data
 
 __all__ = ["PlantLFR", "paper_lfr", "reduced_lfr", "point_lfr", "plant_lfr", "uncertain_model",
@@ -113,9 +113,11 @@ class PlantLFR:
 
     def at(self, m_C=None, delta=None, dc=0.0, dd=0.0, df=-1.0):
         """The plant (python-control StateSpace) at mass m_C [kg] (or delta_TP) and delta_c, delta_d
-        (and the friction screening's delta_f: -1 is no added damping)."""
+        (and the friction screening's delta_f: -1 is no added damping; its describing-function
+        error at its nominal 0)."""
         d = float(delta_tp(self.spec, m_C)) if delta is None else float(delta)
-        vals = {n: v for n, v in ((TP, d), (DC, dc), (DD, dd), (FR, df)) if n in self.sys.uncertainty}
+        vals = {n: v for n, v in ((TP, d), (DC, dc), (DD, dd), (FR, df), (FRD, np.zeros((1, 1))))
+                if n in self.sys.uncertainty}
         return self.sys.evaluate(vals) if vals else self.sys.nominal
 
 

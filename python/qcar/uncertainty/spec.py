@@ -18,11 +18,17 @@ import numpy as np
 from qcar.plant.params import Params, ParamsError
 
 __all__ = ["UncertaintySpec", "UncertaintyError", "delta_tp", "mass_of", "mean_rates", "LFR_KINDS",
-           "FIT_POINTS", "MAX_ORDER", "TP", "DC", "DD", "DACT", "FR", "FRICTION_CLAIMS"]
+           "FIT_POINTS", "MAX_ORDER", "TP", "DC", "DD", "DACT", "FR", "FRD", "FRICTION_CLAIMS", "FRICTION_TESTS"]
 
 TP, DC, DD, DACT, FR = "delta_TP", "delta_c", "delta_d", "Delta_act", "delta_f"   # the atoms' names
+FRD = "Delta_f"    # the friction screening's describing-function error (a dynamic atom)
 # claims.uncertainty.friction: the friction model by name (a certificate without the entry: "none")
-FRICTION_CLAIMS = {False: "none", True: "strut-damping-screening"}
+FRICTION_CLAIMS = {False: "none", True: "strut-damping-df-disc"}
+# the friction tests besides the screening: none, or the absolute-stability test of the Coulomb part
+# (qcar.uncertainty.friction_absstab: FIR Zames-Falb multipliers, gridded in mass); in the claims
+# the test's name follows the model's after a "+"
+FRICTION_TESTS = ("none", "zames-falb")
+_TEST_CLAIMS = {"zames-falb": "zames-falb-gridded"}
 LFR_KINDS = ("paper", "reduced")
 FIT_POINTS = 5                     # the paper LFR's trim points (eq. 19)
 MAX_ORDER = (FIT_POINTS - 1) // 2  # a rational fit of order n has 2 n + 1 coefficients
@@ -54,7 +60,10 @@ class UncertaintySpec:
     friction: the strut friction's screening model (qcar.uncertainty.friction: an added strut
         damping in [0, D_max] as the real atom delta_f, and the locked strut as its own mode);
         False: the friction-free model of the seed paper. The library's default is the paper's
-        model; the command line's mu and certify default to the screening model."""
+        model; the command line's mu and certify default to the screening model.
+    friction_test: "none" or "zames-falb": with the screening, also the absolute-stability test
+        of the strut's Coulomb friction (velocity feedback only; qcar.uncertainty.friction_absstab)
+        at FRICTION_TEST_MASSES masses of the range."""
 
     m_range: tuple = (45.0, 125.0)
     eta_c: float = 0.0
@@ -65,6 +74,7 @@ class UncertaintySpec:
     lfr: str = "reduced"
     order: int = 2
     friction: bool = False
+    friction_test: str = "none"
 
     def validate(self) -> "UncertaintySpec":
         """Every field checked without the rig; UncertaintyError naming the first bad one."""
@@ -88,6 +98,11 @@ class UncertaintySpec:
                                    f"{', '.join(str(n) for n in range(MAX_ORDER))} or {MAX_ORDER}")
         if not isinstance(self.friction, bool):
             raise UncertaintyError("friction", self.friction, "must be true or false (the screening model on or off)")
+        if self.friction_test not in FRICTION_TESTS:
+            raise UncertaintyError("friction_test", self.friction_test, f"allowed are {', '.join(FRICTION_TESTS)}")
+        if self.friction_test != "none" and not self.friction:
+            raise UncertaintyError("friction_test", self.friction_test, "needs the friction screening (friction = "
+                                   "true): the test adds the switching between stick and slip to it")
         return self
 
     def check(self, p: Params) -> "UncertaintySpec":
@@ -121,19 +136,27 @@ class UncertaintySpec:
                                    "(eta_c = eta_d) around the configured rates")
         return {"mass_range": [float(m) for m in self.m_range], "param_unc": float(self.eta_c),
                 "input_unc": float(self.input_unc), "lfr": self.lfr, "order": int(self.order),
-                "friction": FRICTION_CLAIMS[self.friction]}
+                "friction": self.friction_name()}
+
+    def friction_name(self) -> str:
+        """The friction model and test by name (claims.uncertainty.friction): FRICTION_CLAIMS's,
+        with "+zames-falb-gridded" when the absolute-stability test is on."""
+        base = FRICTION_CLAIMS[self.friction]
+        return base if self.friction_test == "none" else f"{base}+{_TEST_CLAIMS[self.friction_test]}"
 
     @classmethod
     def from_claims(cls, claims: dict) -> "UncertaintySpec":
         """The spec of claims.uncertainty (validated); without a friction entry (certificates made
         before the screening model) the friction-free model."""
         name = claims.get("friction", FRICTION_CLAIMS[False])
-        models = {v: k for k, v in FRICTION_CLAIMS.items()}
+        models = {FRICTION_CLAIMS[f]: (f, "none") for f in (False, True)}
+        models.update({f"{FRICTION_CLAIMS[True]}+{v}": (True, k) for k, v in _TEST_CLAIMS.items()})
         if name not in models:
-            raise UncertaintyError("friction", name, f"allowed are {', '.join(FRICTION_CLAIMS.values())}")
+            raise UncertaintyError("friction", name, f"allowed are {', '.join(models)}")
+        friction, test = models[name]
         return cls(m_range=tuple(float(m) for m in claims["mass_range"]), eta_c=claims["param_unc"],
                    eta_d=claims["param_unc"], input_unc=claims["input_unc"], lfr=claims["lfr"],
-                   order=claims["order"], friction=models[name]).validate()
+                   order=claims["order"], friction=friction, friction_test=test).validate()
 
 
 def delta_tp(spec: UncertaintySpec, m_C):
