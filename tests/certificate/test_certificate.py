@@ -452,8 +452,9 @@ def test_the_proof_covers_the_whole_axis_and_proves_the_claimed_peak(cert_path, 
     cert = json.loads(cert_path.read_text())
     pr, res = cert["claims"]["proof"], cert["claims"]["result"]
     a = _proof_arrays(cert)
-    # the reduced LFR's 4 delta_TP + Delta_act, and the friction screening's delta_f (certify's default)
-    assert pr["n_intervals"] == len(a["omega"]) >= 20 and (pr["rows"], pr["cols"]) == (6, 6)
+    # the reduced LFR's 4 delta_TP + Delta_act, and the friction screening's delta_f and its
+    # describing-function error Delta_f (certify's default)
+    assert pr["n_intervals"] == len(a["omega"]) >= 20 and (pr["rows"], pr["cols"]) == (7, 7)
     assert math.inf in a["omega"]                                  # the tail interval
     assert max(a["beta"]) == pytest.approx(res["mu_upper_peak"], rel=1e-12)
     assert res["mu_lower_peak"] <= res["mu_upper_peak"] < 1

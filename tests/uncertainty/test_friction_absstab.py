@@ -63,3 +63,71 @@ def test_bad_input_names_the_field(rig):
         friction_loop(rig, 105.0, -1000.0, h=3e-4)
     with pytest.raises(ParamsError, match="gain R"):
         friction_loop(rig, 105.0, float("nan"))
+
+
+def test_the_spec_names_the_test_in_the_claims_and_reads_it_back():
+    from qcar import uncertainty as U
+
+    spec = U.UncertaintySpec(m_range=(104.5, 105.5), friction=True, friction_test="zames-falb")
+    claims = spec.to_claims()
+    assert claims["friction"] == f"{U.FRICTION_MODEL}+zames-falb-gridded"
+    assert U.UncertaintySpec.from_claims(claims) == spec
+    with pytest.raises(U.UncertaintyError, match="friction_test"):
+        spec.replace(friction=False).validate()
+    with pytest.raises(U.UncertaintyError, match="friction_test"):
+        spec.replace(friction_test="popov").validate()
+    with pytest.raises(U.UncertaintyError, match="allowed are"):   # the screening without the disc
+        U.UncertaintySpec.from_claims({**claims, "friction": "strut-damping-screening"})
+
+
+def test_the_test_judges_velocity_feedback_only(rig, capsys):
+    from pathlib import Path
+
+    from qcar import uncertainty as U
+    from qcar.cli.main import main
+    from qcar.plant.controllers import DiscreteStateSpace, VelocityFeedback
+
+    spec = U.UncertaintySpec(m_range=(104.5, 105.5), friction=True, friction_test="zames-falb")
+    U.check_friction_test(spec, VelocityFeedback(-3000.0))
+    ss = DiscreteStateSpace(A=[[0.5]], B=[[1.0]], C=[[-100.0]], D=[[0.0]], inputs=("z_C_dot",))
+    with pytest.raises(ParamsError, match="velocity feedback"):
+        U.check_friction_test(spec, ss)
+    assert U.friction_problems(rig, spec, ss) and "velocity feedback" in U.friction_problems(rig, spec, ss)[0]
+    ctrl = Path(__file__).parents[2] / "rig" / "controllers" / "example_ss.toml"
+    assert main(["mu", "--controller", str(ctrl), "--friction", "absstab", "--mass", "104.5:105.5"]) == 2
+    assert "velocity feedback" in capsys.readouterr().err
+
+
+def test_the_gridded_test_stops_at_the_first_failing_mass(rig):
+    """Beyond the added-damping (Aizerman) bound at every mass of the range, the test fails at the
+    first mass it tries (an end) and solves no further LMI."""
+    from qcar.uncertainty.friction_absstab import gridded_test
+
+    R = 1.02 * added_damping_limit(rig, 105.0, tol=50.0)
+    got = gridded_test(rig, (105.0, 106.0), R, order=1)
+    assert not got.stable and len(got.verdicts) == 1 and got.verdicts[0].m_C == 105.0
+    assert got.masses == (105.0, 105.5, 106.0) and got.summary()["gridded_at_kg"] == [105.0, 105.5, 106.0]
+
+
+@pytest.mark.slow
+def test_mu_and_certify_with_the_test(rig, tmp_path, capsys):
+    """--friction absstab: a gain well inside passes the screening and the LMIs at three masses;
+    the certificate names the test and its verification solves the LMIs again."""
+    import json
+
+    from qcar import certificate
+    from qcar.cli.main import main
+
+    assert main(["mu", "--gain", "-6000", "--mass", "104.5:105.5", "--friction", "absstab", "--json"]) == 0
+    [got] = json.loads(capsys.readouterr().out)
+    ft = got["friction_test"]
+    assert got["robustly_stable"] and ft["stable"] and ft["gridded_at_kg"] == [104.5, 105.0, 105.5]
+    assert "gridded" in ft["proves"] and ft["seconds"] > 0
+    assert main(["keygen", "--out", str(tmp_path / "lab")]) == 0
+    out = tmp_path / "cert.json"
+    assert main(["certify", "--controller", "velocity:-6000", "--mass", "104.5:105.5", "--friction", "absstab",
+                 "--key", str(tmp_path / "lab.key"), "--out", str(out)]) == 0
+    claims = json.loads(out.read_text())["claims"]
+    assert claims["uncertainty"]["friction"].endswith("+zames-falb-gridded") and claims["result"]["robustly_stable"]
+    certificate.proof._VERIFIED.clear()
+    assert certificate.verify_proof(claims, rig)["mu_upper"] < 1
