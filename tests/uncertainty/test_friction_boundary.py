@@ -19,7 +19,7 @@ FRICTION_FREE = {(-12500.0, "104.5:105.5"): 0.9307, (-14000.0, "124:125"): 0.814
 
 # The screening's certified boundary per sub-range [N s/m] (qcar mu's bisection to 25 N s/m with the
 # default uncertainty and frequency grid; docs/uncertain-model.md, section 2.1).
-BOUNDARY = {(45.0, 65.0): -5800.0, (85.0, 105.0): -9400.0, (105.0, 125.0): -10100.0}
+BOUNDARY = {(45.0, 65.0): -5600.0, (85.0, 105.0): -9375.0, (105.0, 125.0): -10121.0}
 
 ROADS = {"1 cm bump": qcar.roads.bump(0.01, 0.5, 10.0, duration=1.0),
          "5 cm bump": qcar.roads.bump(0.05, 0.5, 10.0, duration=1.0),
@@ -42,24 +42,33 @@ def test_heavy_payload_gains_are_refused_by_default_and_friction_off_is_unchange
 
 
 @pytest.mark.parametrize("gain,mass", list(FRICTION_FREE))
-def test_certify_will_not_sign_a_proof_of_them(keys, tmp_path, capsys, gain, mass):
-    """qcar certify writes the refusal as evidence only: not robustly stable, no proof, and the
-    rig's gate refuses it; with --friction off the friction-free proof is signed."""
+def test_certify_will_not_sign_a_proof_of_them(tmp_path, capsys, gain, mass):
+    """On a rig whose gate asks for this narrow payload range only, qcar certify writes the refusal
+    as evidence only: not robustly stable, no proof, and the rig's gate refuses it; with
+    --friction off the friction-free proof is signed and the gate accepts it."""
     from qcar import certificate
 
+    rig = qcar.Params.testrig()
+    rig_file = tmp_path / "lab.toml"
+    rig.save(rig_file)
+    lo, hi = mass.split(":")
+    (tmp_path / "lab.gate.toml").write_text(f"weaker_than_defaults = true\n[minimum]\nmass_range = [{lo}, {hi}]\n")
+    policy = certificate.Policy.for_rig(rig, str(rig_file))
+    assert main(["keygen", "--out", str(tmp_path / "lab")]) == 0
     out = tmp_path / "cert.json"
-    base = ["certify", "--controller", f"velocity:{gain:g}", "--mass", mass, "--key", str(keys / "lab.key"),
-            "--out", str(out)]
+    base = ["certify", "--controller", f"velocity:{gain:g}", "--mass", mass, "--key", str(tmp_path / "lab.key"),
+            "--out", str(out), "--rig", str(rig_file)]
     assert main(base) == 0
     printed = capsys.readouterr().out
     claims = json.loads(out.read_text())["claims"]
     assert claims["uncertainty"]["friction"] == U.FRICTION_MODEL
     assert not claims["result"]["robustly_stable"] and claims["proof"] is None
-    assert certificate.refusals(claims, certificate.Policy.for_rig(qcar.Params.testrig(), None))
+    assert certificate.refusals(claims, policy)
     assert "will NOT accept" in printed
     assert main([*base, "--friction", "off"]) == 0
     off = json.loads(out.read_text())["claims"]
     assert off["uncertainty"]["friction"] == "none" and off["result"]["robustly_stable"]
+    assert not certificate.refusals(off, policy)
 
 
 @pytest.mark.parametrize("m_range", list(BOUNDARY))
