@@ -71,7 +71,7 @@ def test_certify_will_not_sign_a_proof_of_them(tmp_path, capsys, gain, mass):
     assert not certificate.refusals(off, policy)
 
 
-@pytest.mark.parametrize("m_range", list(BOUNDARY))
+@pytest.mark.parametrize("m_range", list(BOUNDARY), ids=lambda r: f"{r[0]:g}-{r[1]:g}kg")
 def test_the_certified_boundary_holds_on_the_nonlinear_rig(rig, m_range):
     R = BOUNDARY[m_range]
     spec = U.UncertaintySpec(m_range=m_range, friction=True)

@@ -110,8 +110,9 @@ def test_screening_verdict_matches_the_rig_with_added_damping(rig):
     assert 0 < w["d_add"] < on.friction_d_max
     assert np.max(_closed_loop_poles(rig, 105.0, -14000.0, 0.0).real) < 0
     bad = _unstable_on_grid(rig, 105.0, -14000.0, on.friction_d_max)
-    # the destabilising point is where the loop turns unstable: the grid's first unstable damping
-    assert bad and abs(np.log(min(bad) / w["d_add"])) < np.log(1.5)
+    # the destabilising point: the describing function's error disc (a gain error up to DF_ERROR
+    # and a phase error) destabilises no later than the pure damping does, and within its gain error
+    assert bad and (1 - U.DF_ERROR) * min(bad) < w["d_add"] <= min(bad)
     ok = U.analyse_gain(rig, spec, -10000.0)
     assert ok.robustly_stable
     # the map's end (a scaling of 1/rho reaches d_add = infinity) bounds mu below
