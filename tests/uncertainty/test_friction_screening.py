@@ -170,7 +170,9 @@ def test_sampled_data_range_keeps_the_zoh_model_true(rig):
 
     ctrl = VelocityFeedback(-8000.0)
     capped = U.controller_plant(rig, SMALL, ctrl, Ts=1e-3)
-    assert capped.friction.d_max < U.plant_lfr(rig, SMALL).friction.d_max
+    # the continuous loop's map has the same cap (the rig's 1 ms); a tiny Ts leaves the stick window's
+    assert U.plant_lfr(rig, SMALL).friction.d_max == pytest.approx(capped.friction.d_max, rel=1e-12)
+    assert capped.friction.d_max < U.plant_lfr(rig, SMALL, Ts=1e-6).friction.d_max
 
     def radii(plant, df):
         cl = U.discrete_closed_loop(rig, plant, SMALL, ctrl)
@@ -182,6 +184,6 @@ def test_sampled_data_range_keeps_the_zoh_model_true(rig):
     for df in (-1.0, 0.0, 1.0):
         held, exact = radii(capped, df)
         assert exact < 1 and abs(held - exact) <= 1e-5
-    uncapped = U.plant_lfr(rig, SMALL, outputs=("z_C_dot",), inputs=("F_act",))
+    uncapped = U.plant_lfr(rig, SMALL, Ts=1e-6, outputs=("z_C_dot",), inputs=("F_act",))
     held, exact = radii(uncapped, 1.0)
     assert exact < 1 < held

@@ -10,12 +10,14 @@ in parallel with the strut's viscous part, as one real parameter delta_f in [-1,
 a bilinear (Cayley-type) map: k = d_add at delta_f = 0 is the strut's configured damping and
 rho = 1 - 2 k / D_max. At rho = 1 the map would reach d_add = infinity at delta_f = 1, but there
 the loop is ill-posed (the strut's fast mode -d_add / m_eff escapes to -infinity, det(I - M Delta)
-= 0 at infinite frequency), which no mu bound can cover. So the map stops at D_max, the
+= 0 at infinite frequency), which no mu bound can cover. So the map stops at D_max: the
 describing-function damping of the largest friction force at the slip speed of the friction
-model's stick window (4 max(F_stat, F_coul) / (pi eps)): beyond it the rig's strut sticks, and the
-stuck strut is checked as its own linear mode (``locked_mode``): phi held at the trim, the chassis
-and the wheel one body on the tyre, and the actuator's force taken up inside the locked strut, so
-the controller runs open loop.
+model's stick window (4 max(F_stat, F_coul) / (pi eps)), capped where the strut's fast mode
+reaches the controller's sample rate (near the ill-posed end the describing function's error disc
+leaves the mu upper bound loose for every gain). Beyond it the strut is taken as stuck, checked
+as its own linear mode (``locked_mode``): phi held at the trim, the chassis and the wheel one body
+on the tyre, and the actuator's force taken up inside the locked strut, so the controller runs
+open loop.
 
 The damping's force enters the trim-point LFR's input column of F_act (both are strut forces),
 driven by the arm's rate phi_dot; the strut's speed is l_S'(m) phi_dot, so the mass-dependent
@@ -47,6 +49,7 @@ FRICTION_MODEL = FRICTION_CLAIMS[True]
 # complex relative error of this size on the added damping (docs/uncertain-model.md, section 2.1).
 DF_ERROR = math.sqrt(math.pi ** 2 / 8 - 1)
 FRICTION_CHECK_MASSES = 41   # masses of the locked mode's check (the locked rig's coefficients)
+CAP_TS = 1e-3   # [s] the sample time whose rate caps D_max on the continuous loop (the rig's controller)
 
 
 def strut_lever(p: Params, m_C: float) -> float:
@@ -94,9 +97,12 @@ def friction_map(p: Params, spec: UncertaintySpec, Ts: float | None = None) -> F
     lo, hi = (float(m) for m in spec.m_range)
     k = float(jacobian(p, 0.5 * (lo + hi)).d_C0)
     d_max = 4 * force / (math.pi * float(fr.eps))
-    if Ts is not None:
-        rate = max(abs(float(jacobian(p, m).Ad[3, 3])) for m in np.linspace(lo, hi, FRICTION_CHECK_MASSES))
-        d_max = min(d_max, 1.0 / (float(Ts) * rate))
+    # The map ends where the strut's fast mode reaches the sample rate, on the continuous loop too
+    # (at the rig's CAP_TS): next to the map's ill-posed end (rho -> 1) the describing function's
+    # error disc leaves the mu upper bound loose by a few per cent for every gain; the stuck strut
+    # beyond is the locked mode (docs/uncertain-model.md, section 2.1).
+    rate = max(abs(float(jacobian(p, m).Ad[3, 3])) for m in np.linspace(lo, hi, FRICTION_CHECK_MASSES))
+    d_max = min(d_max, 1.0 / (float(CAP_TS if Ts is None else Ts) * rate))
     if not d_max > 4 * k:
         raise ParamsError(f"{p.source}: friction D_max = {d_max:g} N s/m is not above 4 x the strut's damping "
                           f"{k:g} N s/m: the screening model's map needs a wider range")
