@@ -19,7 +19,7 @@ FRICTION_FREE = {(-12500.0, "104.5:105.5"): 0.9307, (-14000.0, "124:125"): 0.814
 
 # The screening's certified boundary per sub-range [N s/m] (qcar mu's bisection to 25 N s/m with the
 # default uncertainty and frequency grid; docs/uncertain-model.md, section 2.1).
-BOUNDARY = {(45.0, 65.0): -5700.0, (85.0, 105.0): -9375.0, (105.0, 125.0): -10139.0}
+BOUNDARY = {(45.0, 65.0): -5779.0, (85.0, 105.0): -9375.0, (105.0, 125.0): -10139.0}
 
 ROADS = {"1 cm bump": qcar.roads.bump(0.01, 0.5, 10.0, duration=1.0),
          "5 cm bump": qcar.roads.bump(0.05, 0.5, 10.0, duration=1.0),
