@@ -131,8 +131,12 @@ _ROGUE_CONTROLLER = textwrap.dedent("""
 def ss_cert(tmp_path_factory):
     d = tmp_path_factory.mktemp("shadow-keys")
     assert main(["keygen", "--out", str(d / "lab")]) == 0
-    assert main(["certify", "--controller", SS, "--freqs", "20", "--key", str(d / "lab.key"),
-                 "--out", str(d / "ss.json")]) == 0
+    # These tests are about the shadow, not the friction: the example (R = -3000 through a 50 Hz
+    # low-pass) is not certified over 45-125 kg by the friction screening's error disc (its upper
+    # bound reaches 1 at the end of the damping map), so it is certified friction-free, which the
+    # default gate accepts.
+    assert main(["certify", "--controller", SS, "--freqs", "20", "--friction", "off",
+                 "--key", str(d / "lab.key"), "--out", str(d / "ss.json")]) == 0
     return d
 
 
