@@ -14,8 +14,10 @@ from report.artifacts import artifacts
 def page_file(tmp_path_factory):
     made = artifacts(tmp_path_factory)
     out = made.dir / "report.html"
-    assert main(["report", str(made.cert), str(made.campaign), str(made.hil), "--out", str(out)]) == 0
-    expected = sum(len(s.figures) for s in report.build([made.cert, made.campaign, made.hil]))
+    assert main(["report", str(made.cert), str(made.campaign), str(made.hil), "--out", str(out),
+                 "--trust", str(made.keys / "lab.pub")]) == 0
+    expected = sum(len(s.figures) for s in report.build([made.cert, made.campaign, made.hil],
+                                                            trust=(made.keys / "lab.pub",)))
     return out, expected
 
 

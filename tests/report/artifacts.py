@@ -31,6 +31,7 @@ def artifacts(tmp_path_factory):
         toml.write_text(f'name = "tiny"\ncertificate = "{cert}"\n[struts]\nsamples = 0\n'
                         '[roads]\nspecs = ["bump:0.05:0.5"]\n[run]\nduration = 1.0\n')
         camp = d / "campaign"
-        assert main(["campaign", "run", str(toml), "--out", str(camp), "--workers", "1", "--quiet"]) == 0
+        assert main(["campaign", "run", str(toml), "--out", str(camp), "--workers", "1", "--quiet",
+                     "--trust", str(keys / "lab.pub")]) == 0
         _MADE["all"] = SimpleNamespace(dir=d, keys=keys, cert=cert, hil=hil, campaign=camp, toml=toml)
     return _MADE["all"]

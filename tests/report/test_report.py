@@ -176,17 +176,18 @@ def test_a_campaign_whose_certificate_is_gone_still_shows_its_cases(made, monkey
         raise CampaignError(f"{path}: no such file")
 
     monkeypatch.setattr(V, "certificate_facts", gone)
-    sec = report.read(made.campaign)
+    sec = report.read(made.campaign, trust=(made.keys / "lab.pub",))
     assert sec.ok is None and "no certificate to judge them against" in sec.verdict
     assert any("no such file" in n for n in sec.notes)
     assert sum(len(t.x) for t in sec.figures[0].data) == len(qcar.campaign.read_results(made.campaign))
 
 
 def test_the_campaign_section_agrees_with_qcar_campaign_report(made, capsys):
-    code, out, _ = run_qcar(capsys, "campaign", "report", made.campaign, "--json")
+    code, out, _ = run_qcar(capsys, "campaign", "report", made.campaign, "--json",
+                            "--trust", made.keys / "lab.pub")
     assert code == 0
     v = json.loads(out)
-    sec = report.read(made.campaign)
+    sec = report.read(made.campaign, trust=(made.keys / "lab.pub",))
     ins = v["inside"]
     held = "as certified" if ins["stable"] == ins["cases"] else "the certificate is contradicted"
     assert sec.verdict.startswith(f"{ins['stable']} of {ins['cases']} cases stable inside the certified set: {held}")

@@ -1,7 +1,7 @@
 """``qcar report``: one self-contained HTML page of certificates, campaigns, HIL runs, synthesised
 controllers and stability maps.
 
-    qcar report PATH... [--out report.html] [--rig TOML]
+    qcar report PATH... [--out report.html] [--rig TOML] [--trust KEY.pub]...
 """
 from __future__ import annotations
 
@@ -20,6 +20,10 @@ def add_arguments(parser) -> None:
                              "when it is opened")
     parser.add_argument("--rig", metavar="TOML", help="the rig a certificate names, when it is not the built-in "
                                                       "test rig nor the file it names")
+    parser.add_argument("--trust", action="append", default=[], metavar="KEY.pub",
+                        help="a public key a campaign's certificate is verified with, as qcar campaign report "
+                             "does (repeatable; default the rig gate file's trusted_keys); without one the "
+                             "campaign section shows its cases and says why there is no verdict")
 
 
 def run(args) -> int:
@@ -33,7 +37,7 @@ def run(args) -> int:
     check_not_input(out, "--out", *args.paths)
     if out.suffix.lower() not in (".html", ".htm"):
         raise UsageError(f"--out {out}: the report is HTML; name it .html")
-    sections = report.build(args.paths, rig=args.rig)
+    sections = report.build(args.paths, rig=args.rig, trust=tuple(args.trust))
     report.write(sections, out)
     for s in sections:
         print(f"  {s.kind:<13} {s.path}: {s.verdict}")

@@ -22,8 +22,9 @@ from .section import ReportError, Section
 __all__ = ["KINDS", "ReportError", "Section", "detect", "read", "build", "write"]
 
 
-def read(path, rig=None) -> Section:
-    """The Section of ``path`` (its kind detected); ``rig``: a rig TOML for certificates."""
+def read(path, rig=None, trust=()) -> Section:
+    """The Section of ``path`` (its kind detected); ``rig``: a rig TOML for certificates; ``trust``:
+    the public keys a campaign's certificate is verified with (as ``qcar campaign report``)."""
     kind = detect(path)
     if kind == "certificate":
         from .certificate import section
@@ -32,7 +33,7 @@ def read(path, rig=None) -> Section:
     if kind == "campaign":
         from .campaign import section
 
-        return section(path)
+        return section(path, trust=trust)
     if kind == "stability map":
         from .campaign import map_section
 
@@ -46,9 +47,9 @@ def read(path, rig=None) -> Section:
     return section(path)
 
 
-def build(paths, rig=None) -> list[Section]:
+def build(paths, rig=None, trust=()) -> list[Section]:
     """The sections of ``paths``, in order (ReportError at the first path that is none of KINDS)."""
-    return [read(p, rig) for p in paths]
+    return [read(p, rig, trust) for p in paths]
 
 
 def write(sections, out) -> None:

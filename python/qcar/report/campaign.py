@@ -18,8 +18,9 @@ __all__ = ["section", "map_section", "WORST_RUNS"]
 WORST_RUNS = 10      # rows of each worst-runs table
 
 
-def section(path, certificate=None) -> Section:
-    """The section of the results directory ``path`` (``certificate``: instead of the campaign's)."""
+def section(path, certificate=None, trust=()) -> Section:
+    """The section of the results directory ``path`` (``certificate``: instead of the campaign's),
+    its certificate verified with the public keys ``trust``."""
     from qcar.campaign import read_campaign, read_results
     from qcar.campaign.verdict import verdict
 
@@ -30,7 +31,7 @@ def section(path, certificate=None) -> Section:
         raise ReportError(str(exc)) from None
     note = None
     try:
-        v = verdict(table, meta, certificate)
+        v = verdict(table, meta, certificate, trust=trust)
     except (OSError, ValueError) as exc:     # the certificate named at run time is not readable here
         note = f"no verdict against the certificate: {exc}"
         bare = copy.deepcopy(meta)
