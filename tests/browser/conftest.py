@@ -6,7 +6,9 @@ API (pytest fixtures of this directory; a test takes them by name):
 ``chromium_path`` (session)  the system Chromium (Debian's ``chromium``: ``QCAR_CHROMIUM`` or
                              /usr/bin/chromium, chromium-browser, google-chrome on PATH). The test is
                              skipped where there is none, or where playwright is not installed.
-``browser`` (session)        a playwright sync ``Browser``: that Chromium, headless, closed at the end.
+``browser`` (module)         a playwright sync ``Browser``: that Chromium, headless, closed after the
+                             module (playwright's sync API holds an asyncio loop in this thread while it
+                             is open, which would break asyncio.run in later tests, e.g. Dask's client).
 ``open_page`` (function)     ``open_page(url, allow=(), timeout_ms=120000) -> Visit``: a new page that
                              records every console message, uncaught page error and request, then goes
                              to ``url`` (a ``Path`` is opened as file://) and waits for its load event.
@@ -56,7 +58,7 @@ def chromium_path():
     return path
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def browser(chromium_path):
     from playwright.sync_api import sync_playwright
 
