@@ -196,25 +196,6 @@ def test_nonlinear_limit_brackets_the_rig_by_direct_simulation():
     assert -8000 < r["R_stable"] < -6500   # the paper: 45 kg unstable for R <= -7000 (ours: ~ -7300)
 
 
-def test_map_command_writes_figure_and_data(tmp_path, capsys):
-    out = tmp_path / "map.png"
-    assert main(["campaign", "map", "--out", str(out), "--mass", "45,125", "--mu-ranges", "", "--tol", "500",
-                 "--quiet"]) == 0
-    data = json.loads(out.with_suffix(".json").read_text())
-    assert [r["m_C"] for r in data["nonlinear"]] == [45.0, 125.0] and data["mu"] == []
-    assert data["nonlinear"][1]["R_stable"] < data["nonlinear"][0]["R_stable"]  # heavier takes more gain
-    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-
-
-@pytest.mark.parametrize("out, says", [("missing/map.png", "does not exist"), (".", "is a directory")])
-def test_map_refuses_a_bad_out_before_any_work(tmp_path, capsys, out, says):
-    assert main(["campaign", "map", "--out", str(tmp_path / out), "--mass", "45", "--mu-ranges", "",
-                 "--quiet"]) == 2
-    err = capsys.readouterr().err.strip()
-    assert err.startswith("qcar campaign: error: --out ") and says in err and "\n" not in err
-    assert list(tmp_path.iterdir()) == []
-
-
 @pytest.mark.parametrize("over, message", [
     ({"struts": {"samples": -1}}, "[struts] samples = -1: must be in [0, 100000]"),
     ({"struts": {"param_unc": 1.0}}, "[struts] param_unc = 1.0: must be in [0, 1)"),

@@ -3,13 +3,15 @@
     qcar campaign run CAMPAIGN.toml --out RESULTS [--certificate CERT.json] [--scheduler local|tcp://HOST:8786]
                       [--workers 2] [--resume]
     qcar campaign report RESULTS [--certificate CERT.json] [--json]
-    qcar campaign map --out MAP.png [--mass 45:125:10] [--mu-ranges 45:65,65:85,...] [--scheduler ...]
+    qcar campaign map --out MAP.png [--mass 45:125:10] [--roads LIST] [--friction on,off]
+                      [--boundaries off,screening,zames-falb] [--cache DIR] [--scheduler ...]
 """
 from __future__ import annotations
 
 import json
 import sys
 
+from qcar.campaign.stabmap import BOUNDARIES, ROADS
 from qcar.cli import options
 from qcar.cli.main import UsageError
 
@@ -34,23 +36,35 @@ def add_arguments(parser) -> None:
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(campaign_func=cmd_report)
 
-    m = sub.add_parser("map", allow_abbrev=False, help="stability map: nonlinear limit of R over m_C beside "
-                                                       "the mu boundary")
-    m.add_argument("--out", required=True, metavar="PNG", help="figure to write (the data go beside it as .json)")
-    m.add_argument("--mass", default="45:125:10", metavar="KG", help="masses for the nonlinear limit (45:125:10)")
-    m.add_argument("--mu-ranges", default="45:65,65:85,85:105,105:125", metavar="LO:HI,...",
-                   help="mass sub-ranges for the mu boundary ('' for none; 45:65,65:85,85:105,105:125)")
+    m = sub.add_parser("map", allow_abbrev=False, help="stability map: nonlinear limits of R over m_C (roads, "
+                                                       "friction on/off) beside the certified boundaries")
+    m.add_argument("--out", required=True, metavar="PNG", help="figure to write (the data go beside it as .json "
+                                                               "and the table as .csv)")
+    m.add_argument("--mass", default="45:125:10", metavar="KG",
+                   help="masses (45:125:10); the boundaries' sub-ranges lie between neighbouring masses")
+    m.add_argument("--roads", default=",".join(ROADS), metavar="LIST", help=f"test roads ({','.join(ROADS)})")
+    m.add_argument("--friction", default="on,off", metavar="LIST", help="the rig's strut friction: on, off or on,off (on,off)")
+    m.add_argument("--boundaries", default=",".join(BOUNDARIES), metavar="LIST",
+                   help="certified boundaries: off (mu, friction-free), screening (mu, friction screening), "
+                        f"zames-falb (absolute stability, gridded at the masses), or none ({','.join(BOUNDARIES)})")
+    m.add_argument("--duration", type=float, default=3.0, metavar="S", help="test run before the quiet road (3)")
+    m.add_argument("--road-seed", type=int, default=1, metavar="N", help="seed of the random roads (1)")
+    m.add_argument("--R-far", type=float, default=-20000.0, metavar="R", help="wide bracket's far end (-20000)")
+    m.add_argument("--tol", type=float, default=100.0, metavar="R", help="nonlinear bisection tolerance (100)")
+    m.add_argument("--seed-step", type=float, default=0.03, metavar="FRAC",
+                   help="half width of a bracket seeded from the neighbouring mass, relative (0.03)")
+    m.add_argument("--no-seed", action="store_true", help="every bisection on the wide bracket (a reference)")
+    m.add_argument("--mu-tol", type=float, default=100.0, metavar="R", help="mu bisection tolerance (100)")
     m.add_argument("--param-unc", type=float, default=0.0, metavar="ETA", help="mu: strut uncertainty (0)")
     m.add_argument("--input-unc", type=float, default=0.05, metavar="LEVEL", help="mu: input uncertainty (0.05)")
-    m.add_argument("--freqs", type=int, default=60, metavar="N", help="mu: frequencies per analysis (60)")
-    m.add_argument("--road", default="bump:0.05:0.5", metavar="SPEC", help="test road (bump:0.05:0.5)")
-    m.add_argument("--duration", type=float, default=3.0, metavar="S", help="test run before the quiet road (3)")
-    m.add_argument("--R-far", type=float, default=-20000.0, metavar="R", help="bisection bracket end (-20000)")
-    m.add_argument("--tol", type=float, default=100.0, metavar="R", help="nonlinear bisection tolerance (100)")
-    m.add_argument("--mu-tol", type=float, default=500.0, metavar="R", help="mu bisection tolerance (500)")
+    m.add_argument("--freqs", type=int, default=220, metavar="N", help="mu: frequencies per analysis (220, as qcar mu)")
+    m.add_argument("--zf-order", type=int, default=4, metavar="N", help="Zames-Falb: FIR multiplier order (4)")
+    m.add_argument("--zf-tol", type=float, default=250.0, metavar="R", help="Zames-Falb bisection tolerance (250)")
+    m.add_argument("--cache", metavar="DIR", help="where boundary results are kept and reused (default: beside "
+                                                  "--out, MAP.cache); 'none' for no cache")
     options.add_rig(m)
     _add_scheduler(m)
-    m.add_argument("--quiet", action="store_true", help="no progress bar")
+    m.add_argument("--quiet", action="store_true", help="no progress lines")
     m.set_defaults(campaign_func=cmd_map)
 
 
@@ -124,38 +138,85 @@ def _verdict_lines(v: dict) -> list[str]:
     return lines
 
 
-def cmd_map(args) -> int:
-    import qcar
-    from qcar.campaign import connect
-    from qcar.campaign.stability import plot_map, stability_map
-    from qcar.io.outfiles import atomic_write, check_output
-    from qcar.plant.simulation import run_verdict
+def _list(text: str, option: str, allowed=None) -> tuple:
+    items = tuple(t.strip() for t in text.split(",") if t.strip())
+    if allowed is not None:
+        bad = [t for t in items if t not in allowed]
+        if bad:
+            raise UsageError(f"{option} {text!r}: {bad[0]!r} is not one of {', '.join(allowed)}")
+    return items
 
-    p = options.load_rig(args.rig)
-    masses = options.masses(args.mass)
-    ranges = [options.mass_range(r, p) for r in args.mu_ranges.split(",") if r.strip()]
-    if not (-1e6 < args.R_far < 0 and 0 < args.tol and 0 < args.mu_tol):
-        raise UsageError(f"--R-far {args.R_far:g} must be in (-1e6, 0) and --tol/--mu-tol > 0")
+
+def _map_spec(args, p):
+    from qcar.campaign.stabmap import MapSpec
+    from qcar.plant.roads import RoadError, parse_road_spec
+    from qcar.plant.simulation import QUIET_ROAD
+
+    masses = tuple(options.masses(args.mass))
+    lo, hi = float(p.payload.m_min), float(p.payload.m_max)
+    for m in masses:
+        if not lo <= m <= hi:
+            raise UsageError(f"--mass {args.mass!r}: {m:g} kg is outside the rig's payload range {lo:g}..{hi:g} kg")
+    roads = _list(args.roads, "--roads")
+    if not roads:
+        raise UsageError("--roads: give at least one road (e.g. bump:0.05:0.5)")
+    for r in roads:
+        try:
+            parse_road_spec(r, duration=args.duration, seed=args.road_seed)
+        except (RoadError, ValueError) as e:
+            raise UsageError(f"--roads {r!r}: {e}") from None
+    frictions = _list(args.friction, "--friction", ("on", "off"))
+    boundaries = () if args.boundaries.strip() == "none" else _list(args.boundaries, "--boundaries", BOUNDARIES)
+    if not frictions:
+        raise UsageError("--friction: on, off or on,off")
+    if ("on" in frictions or {"screening", "zames-falb"} & set(boundaries)) and p.friction.model == "none":
+        raise UsageError(f"--friction on / --boundaries screening,zames-falb: the rig {p.source} has no strut "
+                         "friction (friction.model = 'none'); use --friction off --boundaries off")
+    if boundaries and len(masses) < 2:
+        raise UsageError(f"--mass {args.mass!r}: the boundaries need two masses or more (or --boundaries none)")
+    checks = ((-1e6 < args.R_far < 0, f"--R-far {args.R_far:g}: must be in (-1e6, 0)"),
+              (args.tol > 0 and args.mu_tol > 0 and args.zf_tol > 0, "--tol, --mu-tol and --zf-tol must be > 0"),
+              (0 < args.seed_step < 1, f"--seed-step {args.seed_step:g}: must be in (0, 1)"),
+              (1 <= args.zf_order <= 20, f"--zf-order {args.zf_order}: must be 1..20"),
+              (args.duration > 0, f"--duration {args.duration:g}: must be > 0"))
+    for ok, why in checks:
+        if not ok:
+            raise UsageError(why)
+    options.check_freqs(args.freqs)
     options.level("--param-unc", args.param_unc)
     options.level("--input-unc", args.input_unc)
-    out = check_output(args.out, "--out")           # both files checked before the work, not after
+    return MapSpec(masses=masses, roads=roads, frictions=frictions, boundaries=boundaries, duration=args.duration,
+                   settle=QUIET_ROAD, road_seed=args.road_seed, R_far=args.R_far, tol=args.tol,
+                   seed_step=args.seed_step, seeded=not args.no_seed, mu_tol=args.mu_tol, freqs=args.freqs,
+                   param_unc=args.param_unc, input_unc=args.input_unc, zf_order=args.zf_order, zf_tol=args.zf_tol)
+
+
+def cmd_map(args) -> int:
+    from qcar.campaign import connect
+    from qcar.campaign.maptable import build, markdown, plot, write_files
+    from qcar.campaign.stabmap import MapCache, run_map
+    from qcar.io.outfiles import check_output
+
+    p = options.load_rig(args.rig)
+    spec = _map_spec(args, p)
+    out = check_output(args.out, "--out")           # every file checked before the work, not after
     check_output(out.with_suffix(".json"), "--out")
-    road = qcar.roads.parse_road_spec(args.road, duration=args.duration)
+    check_output(out.with_suffix(".csv"), "--out")
+    cache = None if args.cache == "none" else (args.cache or out.with_suffix(".cache"))
     with connect(args.scheduler, args.workers) as client:
         if not args.quiet:
             print(f"qcar campaign map: Dask dashboard {client.dashboard_link}", file=sys.stderr, flush=True)
-        data = stability_map(client, p, masses, ranges, road, args.duration, args.param_unc, args.input_unc,
-                             args.R_far, args.tol, args.mu_tol, args.freqs, progress=not args.quiet)
-    with atomic_write(out.with_suffix(".json"), "--out") as fh:
-        fh.write(json.dumps(data, indent=2) + "\n")
-    plot_map(data, out)
-    print(f"{'m_C [kg]':>9} {'stable down to R':>17} {'unstable at R':>14}  run verdict there")
-    for r in data["nonlinear"]:
-        u = "-" if r["R_unstable"] is None else f"{r['R_unstable']:.0f}"
-        there = run_verdict(r["at_unstable"]) if r.get("at_unstable") else ""
-        print(f"{r['m_C']:>9.1f} {r['R_stable']:>17.0f} {u:>14}  {there}")
-    for r in data["mu"]:
-        print(f"mu, m_C in [{r['m_range'][0]:g}, {r['m_range'][1]:g}] kg: robustly stable down to R = "
-              f"{r['R_stable']:.0f} ({r['analyses']} analyses)")
-    print(f"wrote {out} and {out.with_suffix('.json')}")
+        data = run_map(client, p, spec, MapCache(cache), progress=not args.quiet)
+    table = build(data)
+    write_files(data, table, out.with_suffix(".json"), out.with_suffix(".csv"))
+    plot(data, table, out)
+    print("\n".join(markdown(data, table)))
+    far = [(row["m_C"], m) for row in table["masses"] for m, b in row["boundaries"].items()
+           if b["inside"] is False or (b["margin_pct"] or 0) > table["far_inside_pct"]]
+    if far:
+        print("boundary outside the nonlinear limit or more than 20 % inside it at: "
+              + ", ".join(f"{m:g} kg ({b})" for m, b in far))
+    print(f"{len(data['nonlinear'])} nonlinear limits, {len(data['mu'])} mu and {len(data['zames_falb'])} "
+          f"Zames-Falb boundaries in {data['seconds']:.1f} s; wrote {out}, {out.with_suffix('.json')} and "
+          f"{out.with_suffix('.csv')}")
     return 0
