@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# Regenerates the results of docs/campaigns.md (about 10 min on a quiet 2-core machine): the
+# Regenerates the results of docs/campaigns.md (about 10 min on a quiet 2-core machine, plus the map): the
 # certificate of R = -5000 over 45..125 kg with the paper's uncertainty, its Monte Carlo campaign and
-# verdict, and the stability map figure (its mu part is 4 sub-ranges x 6 analyses of ~15 s each).
+# verdict, and the stability map figure (most of its time is the Zames-Falb tests, minutes each).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 Q=.venv/bin/qcar
@@ -11,4 +11,4 @@ $Q certify --controller velocity:-5000 --mass 45:125 --param-unc 0.4 --input-unc
 rm -rf out/mc_R5000
 $Q campaign run rig/campaigns/velocity_5000.toml --certificate out/cert_R5000.json --out out/mc_R5000
 $Q campaign report out/mc_R5000
-$Q campaign map --mass 45:125:10 --mu-ranges 45:65,65:85,85:105,105:125 --out docs/figures/stability_map.png
+$Q campaign map --mass 45:125:10 --out docs/figures/stability_map.png   # about an hour: the Zames-Falb tests

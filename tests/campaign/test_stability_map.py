@@ -63,6 +63,10 @@ def test_seed_prediction_follows_the_neighbours_slope():
     assert predict([(45.0, -7000.0), (55.0, -8000.0)], 65.0) == pytest.approx(-9000.0)
     # the nearest two decide, in any order given
     assert predict([(85.0, -11000.0), (45.0, -7000.0), (75.0, -10500.0)], 95.0) == pytest.approx(-11500.0)
+    # with a prior trend one neighbour is enough: the ratio limit / prior is carried over
+    assert predict([(45.0, -7000.0)], 55.0, lambda m: -100.0 * m) == pytest.approx(-7000.0 * 55 / 45)
+    # and with two, the ratio is extrapolated (here it falls by 0.1 per 10 kg)
+    assert predict([(45.0, -4500.0), (55.0, -4950.0)], 65.0, lambda m: -100.0 * m) == pytest.approx(-0.8 * 6500)
 
 
 def _hand_made():

@@ -101,17 +101,18 @@ def bisect_seeded(is_stable, seed: float | None, step: float, R_far: float, tol:
     return Bisection(s, u, len(probe.trace), "widened" if moved else "held", probe.trace)
 
 
-def predict(previous: list[tuple[float, float]], m: float) -> float | None:
+def predict(previous: list[tuple[float, float]], m: float, prior=None) -> float | None:
     """The seed for mass ``m`` from the limits already found, as (mass, R_stable) pairs: the
     nearest one, moved along the slope of the nearest two (limits change smoothly with mass);
-    None when there is none."""
-    known = sorted(((abs(mm - m), mm, R) for mm, R in previous if R is not None and math.isfinite(R)))
+    None when there is none. ``prior``: a cheap estimate of the limit's trend (a function of
+    the mass, e.g. the friction-free linear limit); then the ratio limit / prior is extrapolated
+    instead, so that one neighbour already gives the trend."""
+    scale = (lambda mm: 1.0) if prior is None else prior
+    known = sorted(((abs(mm - m), mm, R / scale(mm)) for mm, R in previous if R is not None and math.isfinite(R)))
     if not known:
         return None
     _, m1, R1 = known[0]
-    if len(known) == 1:
-        return R1
+    if len(known) == 1 or known[1][1] == m1:
+        return R1 * scale(m)
     _, m2, R2 = known[1]
-    if m1 == m2:
-        return R1
-    return R1 + (R1 - R2) / (m1 - m2) * (m - m1)
+    return (R1 + (R1 - R2) / (m1 - m2) * (m - m1)) * scale(m)

@@ -5,8 +5,8 @@ has the bisections, qcar.campaign.maptable the comparison and the files).
 Cost. Every bisection is one Dask task (qcar.campaign.runner.connect). Limits change smoothly
 with mass, so the bisections of one road and friction setting (and of one boundary model) form a
 chain over the masses in order: each task starts once its neighbour has finished, from a narrow
-bracket around the neighbours' extrapolated limit (qcar.campaign.bracket checks both ends and
-widens a wrong one). The chains run side by side; the expensive boundary chains get priority.
+bracket around the neighbours' limit extrapolated along the loop's friction-free linear limit
+(qcar.campaign.bracket checks both ends and widens a wrong one). The chains run side by side; the expensive boundary chains get priority.
 The first mass of a nonlinear chain is seeded by the friction-free linear limit of the loop (an
 eigenvalue bisection, milliseconds). Boundary results (minutes each) are kept in a cache
 directory, keyed by everything that decides them (rig, sub-range or mass, options; not the seed,
@@ -151,8 +151,8 @@ class _Chain:
     results: list = field(default_factory=list)
     next: int = 0
 
-    def seed(self, job: _Job) -> float | None:
-        return predict(self.done, job.where) if self.done else self.first_seed
+    def seed(self, job: _Job, prior=None) -> float | None:
+        return predict(self.done, job.where, prior) if self.done else self.first_seed
 
 
 def _nonlinear_chains(p, spec: MapSpec, roads: dict, rig_sha: str) -> list[_Chain]:
@@ -206,6 +206,13 @@ def run_map(client, p, spec: MapSpec, cache: MapCache | None = None, progress: b
 
     cache = cache or MapCache(None)
     rig_sha = rig_digest(p)
+    linear = {}
+
+    def prior(m):   # the trend of every limit over the mass: the friction-free linear limit
+        if m not in linear:
+            linear[m] = linear_seed(p, m)
+        return linear[m]
+
     roads = {r: parse_road_spec(r, duration=spec.duration, seed=spec.road_seed) for r in spec.roads}
     chains = _boundary_chains(p, spec, rig_sha) + _nonlinear_chains(p, spec, roads, rig_sha)
     total = sum(len(c.jobs) for c in chains)
@@ -231,7 +238,7 @@ def run_map(client, p, spec: MapSpec, cache: MapCache | None = None, progress: b
             if hit is not None:
                 note(chain, job, hit, cached=True)
                 continue
-            seed = chain.seed(job)
+            seed = chain.seed(job, prior if spec.seeded else None)
             step = job.scale_step * abs(seed) if seed is not None else 0.0
             fut = client.submit(job.fn, *job.args, seed=seed, step=step, pure=False, priority=chain.priority)
             pending[fut] = (chain, job)
