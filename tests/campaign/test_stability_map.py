@@ -91,6 +91,9 @@ def test_the_tables_inside_outside_arithmetic_on_a_hand_made_case():
     assert boundary_at(off, 70.0) is None
     # Zames-Falb per sub-range: the least negative of its grid masses
     assert sub_range_values(data, "zames-falb") == {(45.0, 55.0): -6900.0, (55.0, 65.0): -7000.0}
+    # a sub-range counts only with the test at both of the map's masses around it
+    assert sub_range_values({**data, "spec": {"masses": [45.0, 55.0, 65.0]},
+                             "zames_falb": [data["zames_falb"][0], data["zames_falb"][2]]}, "zames-falb") == {}
     assert margin(-6000.0, -7500.0) == pytest.approx(20.0) and margin(-8000.0, -7500.0) == pytest.approx(-100 / 15)
     t = build(data)
     assert t["models"] == ["off", "screening", "zames-falb"]
@@ -140,6 +143,15 @@ def test_a_tiny_map_end_to_end_agrees_with_direct_bisection_of_simulate(tmp_path
     assert rows[55.0]["R_stable"] < rows[45.0]["R_stable"]          # heavier takes more gain
     text = capsys.readouterr().out
     assert text.startswith("| m_C [kg] | bump 0.05 | nonlinear min (on) |")
+    # the cache beside --out holds every bisection: a map from it alone computes nothing, same numbers
+    again = tmp_path / "again.png"
+    assert main(["campaign", "map", "--out", str(again), "--mass", "45,55", "--roads", "bump:0.05:0.5",
+                 "--friction", "on", "--boundaries", "none", "--tol", str(tol), "--quiet", "--from-cache",
+                 "--cache", str(out.with_suffix(".cache"))]) == 0
+    cached = json.loads(again.with_suffix(".json").read_text())
+    assert [r["R_stable"] for r in cached["nonlinear"]] == [r["R_stable"] for r in data["nonlinear"]]
+    assert all(r["cached"] for r in cached["nonlinear"]) and cached["missing"] == []
+    assert capsys.readouterr().out.splitlines()[:4] == text.splitlines()[:4]     # header and both masses
 
 
 @pytest.mark.parametrize("argv, says", [

@@ -41,11 +41,9 @@ def sub_range_values(data: dict, model: str) -> dict:
     if model in ("off", "screening"):
         return {tuple(r["m_range"]): r["R_stable"] for r in data["mu"] if r["model"] == model}
     at = {r["m_C"]: r["R_stable"] for r in data["zames_falb"]}
-    masses = sorted(at)
-    out = {}
-    for lo, hi in zip(masses, masses[1:]):
-        out[(lo, hi)] = max(at[m] for m in masses if lo <= m <= hi)
-    return out
+    masses = [float(m) for m in data.get("spec", {}).get("masses", sorted(at))]
+    # a sub-range of the map counts only with the test at both its masses
+    return {(lo, hi): max(at[lo], at[hi]) for lo, hi in zip(masses, masses[1:]) if lo in at and hi in at}
 
 
 def boundary_at(values: dict, m: float):

@@ -196,9 +196,11 @@ def _boundary_chains(p, spec: MapSpec, rig_sha: str) -> list[_Chain]:
     return chains
 
 
-def run_map(client, p, spec: MapSpec, cache: MapCache | None = None, progress: bool = False) -> dict:
+def run_map(client, p, spec: MapSpec, cache: MapCache | None = None, progress: bool = False,
+            compute: bool = True) -> dict:
     """Every chain's bisections on the Dask ``client``; the raw results (maptable.build makes the
-    table). ``progress``: one line per finished bisection on stderr."""
+    table). ``progress``: one line per finished bisection on stderr. ``compute`` False: only what
+    the cache holds (``missing`` lists the rest; ``client`` may be None)."""
     from distributed import as_completed
 
     from qcar.certificate.claims import rig_digest
@@ -217,8 +219,8 @@ def run_map(client, p, spec: MapSpec, cache: MapCache | None = None, progress: b
     chains = _boundary_chains(p, spec, rig_sha) + _nonlinear_chains(p, spec, roads, rig_sha)
     total = sum(len(c.jobs) for c in chains)
     state = {"finished": 0, "t0": time.perf_counter()}
-    pending = {}
-    ac = as_completed()
+    pending, missing = {}, []
+    ac = as_completed() if compute else ()
 
     def note(chain, job, res, cached=False):
         chain.results.append({**job.what, **res, "cached": cached})
@@ -237,6 +239,9 @@ def run_map(client, p, spec: MapSpec, cache: MapCache | None = None, progress: b
             hit = cache.get(job.cache_key) if job.cache_key else None
             if hit is not None:
                 note(chain, job, hit, cached=True)
+                continue
+            if not compute:
+                missing.append(job.label)
                 continue
             seed = chain.seed(job, prior if spec.seeded else None)
             step = job.scale_step * abs(seed) if seed is not None else 0.0
@@ -263,6 +268,7 @@ def run_map(client, p, spec: MapSpec, cache: MapCache | None = None, progress: b
     out["mu"].sort(key=lambda r: (r["model"], r["m_range"][0]))
     out["zames_falb"].sort(key=lambda r: r["m_C"])
     out["nonmonotone"] = _nonmonotone(out["nonlinear"])
+    out["missing"] = missing
     return out
 
 

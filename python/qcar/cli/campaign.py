@@ -62,6 +62,8 @@ def add_arguments(parser) -> None:
     m.add_argument("--zf-tol", type=float, default=250.0, metavar="R", help="Zames-Falb bisection tolerance (250)")
     m.add_argument("--cache", metavar="DIR", help="where boundary results are kept and reused (default: beside "
                                                   "--out, MAP.cache); 'none' for no cache")
+    m.add_argument("--from-cache", action="store_true", help="compute nothing: the map of what the cache holds "
+                                                              "(the rest is listed as missing)")
     options.add_rig(m)
     _add_scheduler(m)
     m.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -203,10 +205,15 @@ def cmd_map(args) -> int:
     check_output(out.with_suffix(".json"), "--out")
     check_output(out.with_suffix(".csv"), "--out")
     cache = None if args.cache == "none" else (args.cache or out.with_suffix(".cache"))
-    with connect(args.scheduler, args.workers) as client:
-        if not args.quiet:
-            print(f"qcar campaign map: Dask dashboard {client.dashboard_link}", file=sys.stderr, flush=True)
-        data = run_map(client, p, spec, MapCache(cache), progress=not args.quiet)
+    if args.from_cache:
+        if cache is None:
+            raise UsageError("--from-cache needs a cache (not --cache none)")
+        data = run_map(None, p, spec, MapCache(cache), progress=not args.quiet, compute=False)
+    else:
+        with connect(args.scheduler, args.workers) as client:
+            if not args.quiet:
+                print(f"qcar campaign map: Dask dashboard {client.dashboard_link}", file=sys.stderr, flush=True)
+            data = run_map(client, p, spec, MapCache(cache), progress=not args.quiet)
     table = build(data)
     write_files(data, table, out.with_suffix(".json"), out.with_suffix(".csv"))
     plot(data, table, out)
@@ -216,6 +223,8 @@ def cmd_map(args) -> int:
     if far:
         print("boundary outside the nonlinear limit or more than 20 % inside it at: "
               + ", ".join(f"{m:g} kg ({b})" for m, b in far))
+    if data["missing"]:
+        print(f"not in the cache, left out ({len(data['missing'])}): " + "; ".join(data["missing"]))
     print(f"{len(data['nonlinear'])} nonlinear limits, {len(data['mu'])} mu and {len(data['zames_falb'])} "
           f"Zames-Falb boundaries in {data['seconds']:.1f} s; wrote {out}, {out.with_suffix('.json')} and "
           f"{out.with_suffix('.csv')}")
