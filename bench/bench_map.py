@@ -119,6 +119,8 @@ def main() -> None:
     limits = {name: {(r["m_C"], r["road"], r["friction"]): r["R_stable"] for r in res["nonlinear"]}
               for name, res in runs.items()}
     ref_limits = limits["new (wide brackets)"]
+    seeds = {name: sorted({r.get("seed", "wide") for r in res["nonlinear"]}) for name, res in runs.items()}
+    print(f"brackets: {seeds}")
     for name, lim in limits.items():
         diff = max(abs(lim[k] - ref_limits[k]) for k in ref_limits)
         print(f"{name}: largest difference of a nonlinear limit from the wide-bracket map {diff:.0f} N s/m")

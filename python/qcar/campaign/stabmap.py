@@ -243,7 +243,7 @@ def run_map(client, p, spec: MapSpec, cache: MapCache | None = None, progress: b
             if not compute:
                 missing.append(job.label)
                 continue
-            seed = chain.seed(job, prior if spec.seeded else None)
+            seed = chain.seed(job, prior) if spec.seeded else None
             step = job.scale_step * abs(seed) if seed is not None else 0.0
             fut = client.submit(job.fn, *job.args, seed=seed, step=step, pure=False, priority=chain.priority)
             pending[fut] = (chain, job)
