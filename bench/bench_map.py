@@ -1,6 +1,7 @@
 """Wall time of the stability map (qcar.campaign.stabmap.run_map) against the map of an earlier
 revision (``--baseline REV``: its qcar/campaign/stability.py, imported as its own module) and
-against the new map with every bracket wide (``--no-seed``, always measured), on one Dask
+against the new map with every bracket wide (``--no-seed``, chained as when seeded) and with its
+defaults (nonlinear bisections wide, every mass its own task; always measured), on one Dask
 LocalCluster, interleaved, median of ``--repeats``.
 
     .venv/bin/python bench/bench_map.py [--baseline REV] [--repeats 3] [--workers 2]
@@ -64,9 +65,10 @@ def old_map(mod, client, p, masses, roads, frictions, mu: bool) -> dict:
     return out
 
 
-def new_map(client, p, masses, roads, frictions, mu: bool, seeded: bool) -> dict:
+def new_map(client, p, masses, roads, frictions, mu: bool, seeded: bool, seed_nonlinear: bool = True) -> dict:
     spec = MapSpec(masses=tuple(masses), roads=tuple(roads), frictions=tuple(frictions),
-                   boundaries=("off",) if mu else (), duration=DURATION, seeded=seeded, freqs=60, mu_tol=100.0)
+                   boundaries=("off",) if mu else (), duration=DURATION, seeded=seeded,
+                   seed_nonlinear=seed_nonlinear, freqs=60, mu_tol=100.0)
     return run_map(client, p, spec)
 
 
@@ -86,10 +88,11 @@ def main() -> None:
     masses = options.masses(args.mass)
     roads = args.roads.split(",")
     frictions = args.frictions.split(",")
-    times = {"new (seeded)": [], "new (wide brackets)": []}
+    times = {"new (seeded)": [], "new (wide brackets)": [], "new (default)": []}
     with tempfile.TemporaryDirectory() as tmp, connect("local", args.workers) as client:
         variants = {"new (seeded)": lambda: new_map(client, p, masses, roads, frictions, args.mu, True),
-                    "new (wide brackets)": lambda: new_map(client, p, masses, roads, frictions, args.mu, False)}
+                    "new (wide brackets)": lambda: new_map(client, p, masses, roads, frictions, args.mu, False),
+                    "new (default)": lambda: new_map(client, p, masses, roads, frictions, args.mu, True, False)}
         if args.baseline:
             mod = baseline_module(args.baseline, Path(tmp))
             label = f"campaign map of {args.baseline}"

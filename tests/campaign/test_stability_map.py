@@ -125,7 +125,8 @@ def test_a_tiny_map_end_to_end_agrees_with_direct_bisection_of_simulate(tmp_path
     out = tmp_path / "map.png"
     tol = 400.0
     assert main(["campaign", "map", "--out", str(out), "--mass", "45,55", "--roads", "bump:0.05:0.5",
-                 "--friction", "on", "--boundaries", "none", "--tol", str(tol), "--workers", "1", "--quiet"]) == 0
+                 "--friction", "on", "--boundaries", "none", "--tol", str(tol), "--workers", "1", "--quiet",
+                 "--seed-nonlinear"]) == 0
     data = json.loads(out.with_suffix(".json").read_text())
     body = {k: v for k, v in data.items() if k != "file_sha256"}
     assert data["file_sha256"] == hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
@@ -146,7 +147,7 @@ def test_a_tiny_map_end_to_end_agrees_with_direct_bisection_of_simulate(tmp_path
     # the cache beside --out holds every bisection: a map from it alone computes nothing, same numbers
     again = tmp_path / "again.png"
     assert main(["campaign", "map", "--out", str(again), "--mass", "45,55", "--roads", "bump:0.05:0.5",
-                 "--friction", "on", "--boundaries", "none", "--tol", str(tol), "--quiet", "--from-cache",
+                 "--friction", "on", "--boundaries", "none", "--tol", str(tol), "--quiet", "--from-cache", "--seed-nonlinear",
                  "--cache", str(out.with_suffix(".cache"))]) == 0
     cached = json.loads(again.with_suffix(".json").read_text())
     assert [r["R_stable"] for r in cached["nonlinear"]] == [r["R_stable"] for r in data["nonlinear"]]

@@ -7,8 +7,11 @@ with mass, so the bisections of one road and friction setting (and of one bounda
 chain over the masses in order: each task starts once its neighbour has finished, from a narrow
 bracket around the neighbours' limit extrapolated along the loop's friction-free linear limit
 (qcar.campaign.bracket checks both ends and widens a wrong one). The chains run side by side; the expensive boundary chains get priority.
-The first mass of a nonlinear chain is seeded by the friction-free linear limit of the loop (an
-eigenvalue bisection, milliseconds). Boundary results (minutes each) are kept in a cache
+The nonlinear bisections are not seeded by default: a seeded bracket puts every run next to the
+limit, where runs are slowest (a slow decay or a limit cycle runs the whole quiet road), and
+measured, that cost more wall time than the fewer runs saved (docs/campaigns.md, §5); with
+``seed_nonlinear`` they are chained too, the first mass seeded by the friction-free linear limit
+of the loop (an eigenvalue bisection, milliseconds). Boundary results (minutes each) are kept in a cache
 directory, keyed by everything that decides them (rig, sub-range or mass, options; not the seed,
 which changes the result by less than the tolerance), so a second map reuses them; the nonlinear
 limits are kept too, so that a map stopped half-way goes on where it was.
@@ -50,6 +53,7 @@ class MapSpec:
     tol: float = 100.0           # nonlinear bisection tolerance [N s/m]
     seed_step: float = 0.03      # a seeded bracket's half width, relative to the seed
     seeded: bool = True          # False: every bisection on the wide bracket (the reference)
+    seed_nonlinear: bool = False  # the nonlinear bisections seeded too (fewer runs, but slower ones)
     mu_tol: float = 100.0        # μ bisection tolerance [N s/m]
     freqs: int = 220             # μ frequencies (qcar mu's default)
     param_unc: float = 0.0       # μ: strut uncertainty (qcar mu's default)
@@ -157,7 +161,8 @@ class _Chain:
 
 def _nonlinear_chains(p, spec: MapSpec, roads: dict, rig_sha: str) -> list[_Chain]:
     chains = []
-    seed0 = linear_seed(p, spec.masses[0]) if spec.seeded else None
+    seeded = spec.seeded and spec.seed_nonlinear
+    seed0 = linear_seed(p, spec.masses[0]) if seeded else None
     for fr in spec.frictions:
         rig = rig_with_friction(p, fr)
         for name in spec.roads:
@@ -167,7 +172,10 @@ def _nonlinear_chains(p, spec: MapSpec, roads: dict, rig_sha: str) -> list[_Chai
                          MapCache.key("nonlinear", rig_sha, m_C=float(m), road=name, friction=fr, duration=spec.duration,
                                       settle=spec.settle, road_seed=spec.road_seed, R_far=spec.R_far, tol=spec.tol))
                     for m in spec.masses]
-            chains.append(_Chain(f"{name}/{fr}", jobs, 0, seed0))
+            if seeded:
+                chains.append(_Chain(f"{name}/{fr}", jobs, 0, seed0))
+            else:   # every mass on its own: all of them side by side
+                chains += [_Chain(f"{name}/{fr}/{j.where:g}", [j], 0, None) for j in jobs]
     return chains
 
 

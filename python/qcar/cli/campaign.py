@@ -52,8 +52,10 @@ def add_arguments(parser) -> None:
     m.add_argument("--R-far", type=float, default=-20000.0, metavar="R", help="wide bracket's far end (-20000)")
     m.add_argument("--tol", type=float, default=100.0, metavar="R", help="nonlinear bisection tolerance (100)")
     m.add_argument("--seed-step", type=float, default=0.03, metavar="FRAC",
-                   help="half width of a bracket seeded from the neighbouring mass, relative (0.03)")
+                   help="half width of a bracket seeded from the neighbouring mass (sub-range), relative (0.03)")
     m.add_argument("--no-seed", action="store_true", help="every bisection on the wide bracket (a reference)")
+    m.add_argument("--seed-nonlinear", action="store_true",
+                   help="seed the nonlinear bisections too (fewer runs, each slower: off by default)")
     m.add_argument("--mu-tol", type=float, default=100.0, metavar="R", help="mu bisection tolerance (100)")
     m.add_argument("--param-unc", type=float, default=0.0, metavar="ETA", help="mu: strut uncertainty (0)")
     m.add_argument("--input-unc", type=float, default=0.05, metavar="LEVEL", help="mu: input uncertainty (0.05)")
@@ -189,7 +191,7 @@ def _map_spec(args, p):
     options.level("--input-unc", args.input_unc)
     return MapSpec(masses=masses, roads=roads, frictions=frictions, boundaries=boundaries, duration=args.duration,
                    settle=QUIET_ROAD, road_seed=args.road_seed, R_far=args.R_far, tol=args.tol,
-                   seed_step=args.seed_step, seeded=not args.no_seed, mu_tol=args.mu_tol, freqs=args.freqs,
+                   seed_step=args.seed_step, seeded=not args.no_seed, seed_nonlinear=args.seed_nonlinear, mu_tol=args.mu_tol, freqs=args.freqs,
                    param_unc=args.param_unc, input_unc=args.input_unc, zf_order=args.zf_order, zf_tol=args.zf_tol)
 
 
