@@ -8,8 +8,8 @@ chain over the masses in order: each task starts once its neighbour has finished
 bracket around the neighbours' limit extrapolated along the loop's friction-free linear limit
 (qcar.campaign.bracket checks both ends and widens a wrong one). The chains run side by side; the expensive boundary chains get priority.
 The nonlinear bisections are not seeded by default: a seeded bracket puts every run next to the
-limit, where runs are slowest (a slow decay or a limit cycle runs the whole quiet road), and
-measured, that cost more wall time than the fewer runs saved (docs/campaigns.md, §5); with
+limit, where runs are slowest (a slow decay or a limit cycle runs the whole quiet road), which
+eats part of what the fewer runs save (docs/benchmarks.md, "The stability map"); with
 ``seed_nonlinear`` they are chained too, the first mass seeded by the friction-free linear limit
 of the loop (an eigenvalue bisection, milliseconds). Boundary results (minutes each) are kept in a cache
 directory, keyed by everything that decides them (rig, sub-range or mass, options; not the seed,
