@@ -28,6 +28,7 @@ from pathlib import Path
 
 from qcar.campaign.bracket import predict
 from qcar.campaign.stability import FRICTION_SETTINGS, mu_limit, nonlinear_limit, rig_with_friction, zf_limit
+from qcar.uncertainty.spec import FRICTION_CLAIMS
 
 __all__ = ["ROADS", "BOUNDARIES", "MapSpec", "MapCache", "run_map", "sub_ranges", "linear_seed"]
 
@@ -186,7 +187,9 @@ def _boundary_chains(p, spec: MapSpec, rig_sha: str) -> list[_Chain]:
         jobs = []
         for lo, hi in ranges:
             opts = dict(m_range=[lo, hi], param_unc=spec.param_unc, input_unc=spec.input_unc, freqs=spec.freqs,
-                        tol=spec.mu_tol, R_far=spec.R_far, friction=model == "screening")
+                        tol=spec.mu_tol, R_far=spec.R_far,
+                        # the screening by its model's name: a changed model misses the cache
+                        friction=FRICTION_CLAIMS[True] if model == "screening" else False)
             jobs.append(_Job(f"mu {model} {lo:g}-{hi:g} kg", {"m_range": [lo, hi], "model": model}, mu_limit,
                              (p, (lo, hi), spec.param_unc, spec.input_unc, spec.R_far, spec.mu_tol, spec.freqs,
                               "reduced", model == "screening"),
