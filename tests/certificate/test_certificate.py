@@ -33,9 +33,12 @@ SS = "rig/controllers/example_ss.toml"
 @pytest.fixture(scope="module")
 def ss_cert(keys):
     """One certificate of the example state-space controller for the module (the gate's
-    re-verification re-runs its analysis once per process)."""
+    re-verification re-runs its analysis once per process). Friction-free: the example (R = -3000
+    behind a 50 Hz low-pass) is not certified over 45-125 kg by the friction screening's error disc
+    (its upper bound reaches 1 at the end of the damping map); these tests are about the binding
+    and the proof of a state-space certificate."""
     path = keys / "ss-cert.json"
-    assert main(["certify", "--controller", SS, "--freqs", "20", "--key", str(keys / "lab.key"),
+    assert main(["certify", "--controller", SS, "--freqs", "20", "--friction", "off", "--key", str(keys / "lab.key"),
                  "--out", str(path)]) == 0
     return path
 
@@ -312,7 +315,7 @@ def test_the_state_space_claims_are_what_qcar_mu_reports(ss_cert, capsys):
     """certify's analysis set-up (uncertainty, LFR, grid, Ts) is qcar mu --controller's."""
     c = json.loads(ss_cert.read_text())["claims"]
     capsys.readouterr()
-    assert main(["mu", "--controller", SS, "--freqs", "20", "--json"]) == 0
+    assert main(["mu", "--controller", SS, "--freqs", "20", "--friction", "off", "--json"]) == 0
     [o] = json.loads(capsys.readouterr().out)
     assert o["loop"].startswith("sampled-data") and o["Ts"] == c["loop"]["Ts"]
     assert o["mu_upper_peak"] == pytest.approx(c["result"]["mu_upper_peak"], rel=1e-9)

@@ -106,8 +106,9 @@ def test_a_state_space_certificate_is_drawn_on_the_unit_circle_up_to_nyquist(mad
     [0, pi / Ts] without a gap, and the re-analysed curve (the controller file found by the digest
     the claims name) lies below them."""
     cert = tmp_path / "ss.json"
+    # friction-free: the screening's error disc does not certify the example over 45-125 kg
     code, _, err = run_qcar(capsys, "certify", "--controller", "rig/controllers/example_ss.toml", "--freqs", "20",
-                            "--key", made.keys / "lab.key", "--out", cert)
+                            "--friction", "off", "--key", made.keys / "lab.key", "--out", cert)
     assert code == 0, err
     claims = json.loads(cert.read_text())["claims"]
     Ts = claims["loop"]["Ts"]

@@ -172,7 +172,7 @@ def test_synth_hinf_run_writes_a_loadable_controller_and_the_json_keys(tmp_path,
     o = json.loads(capsys.readouterr().out)
     assert set(o) == {"method", "mu_rp_peak", "mu_rs_peak", "iterations", "order", "Ts", "out", "skew", "friction",
                       "locked_strut"}
-    assert o["friction"] == "strut-damping-screening" and o["locked_strut"]["stable"] is True   # the default
+    assert o["friction"] == "strut-damping-df-disc" and o["locked_strut"]["stable"] is True   # the default
     assert o["method"] == "hinf" and o["skew"] is False and o["order"] == 10 and o["Ts"] == 0.001 and o["out"] == str(out)
     assert len(o["iterations"]) == 1 and set(o["iterations"][0]) == {"gamma", "mu_upper"}
     assert 0 < o["mu_rs_peak"] < 1  # the nominal H-infinity design is already robustly stable, friction on too

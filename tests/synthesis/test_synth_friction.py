@@ -31,7 +31,7 @@ def test_a_friction_on_design_is_certified_by_qcar_mu_with_friction_on(synthesis
     assert main(["mu", "--controller", str(synthesised), "--mass", MASS, "--param-unc", "0.4", "--input-unc", "0.2",
                  "--freqs", "40", "--json"]) == 0
     [o] = json.loads(capsys.readouterr().out)
-    assert o["friction"] == "strut-damping-screening"
+    assert o["friction"] == "strut-damping-df-disc"
     assert o["robustly_stable"] is True and o["mu_upper_peak"] < 1
     assert o["locked_strut"]["stable"] is True
     # qcar mu's independent analysis (its own LFR of the controller's inputs) agrees with the design's check
@@ -41,7 +41,7 @@ def test_a_friction_on_design_is_certified_by_qcar_mu_with_friction_on(synthesis
 def test_the_provenance_records_the_friction_model_and_the_locked_strut_of_the_result(synthesised):
     data = tomllib.loads(synthesised.read_text())
     prov, ctrl = data["provenance"], data["controller"]
-    assert prov["friction"] == "strut-damping-screening"
+    assert prov["friction"] == "strut-damping-df-disc"
     # the locked-strut mode: the controller runs open loop while the strut sticks, so its own poles
     # decide; recomputed here from the file's A
     radius = float(np.max(np.abs(np.linalg.eigvals(np.array(ctrl["A"])))))
@@ -64,7 +64,7 @@ def test_certify_takes_the_friction_model_from_the_provenance(synthesised, tmp_p
     taken = certify._fill_from_provenance(args, certify._controller(str(synthesised)))
     assert args.friction == "on" and "friction" in taken
     off = tmp_path / "off.toml"
-    off.write_text(synthesised.read_text().replace('friction = "strut-damping-screening"', 'friction = "none"'))
+    off.write_text(synthesised.read_text().replace('friction = "strut-damping-df-disc"', 'friction = "none"'))
     args = _certify_args(off)
     certify._fill_from_provenance(args, certify._controller(str(off)))
     assert args.friction == "off"
@@ -72,7 +72,7 @@ def test_certify_takes_the_friction_model_from_the_provenance(synthesised, tmp_p
     assert "friction" not in certify._fill_from_provenance(args, certify._controller(str(off)))
     assert args.friction == "on"
     bad = tmp_path / "bad.toml"
-    bad.write_text(synthesised.read_text().replace('friction = "strut-damping-screening"', 'friction = "coulomb"'))
+    bad.write_text(synthesised.read_text().replace('friction = "strut-damping-df-disc"', 'friction = "coulomb"'))
     with pytest.raises(UsageError, match=r"\[provenance\] friction = 'coulomb'.*allowed 'none'"):
         certify._fill_from_provenance(_certify_args(bad), certify._controller(str(bad)))
 

@@ -32,6 +32,7 @@ import math
 
 from qcar.cli import options
 from qcar.cli.main import UsageError
+from qcar.uncertainty.spec import FRICTION_CLAIMS
 
 __all__ = ["add_arguments", "run"]
 
@@ -40,7 +41,7 @@ _PROVENANCE = {"mass": "mass_range", "param_unc": "param_unc", "input_unc": "inp
                "friction": "friction"}
 _DEFAULTS = {"param_unc": 0.0, "input_unc": 0.05, "lfr": "reduced", "order": 2, "friction": "on"}
 # [provenance] friction (the model's name, as in the claims) -> --friction
-_FRICTION = {"none": "off", "strut-damping-screening": "on"}
+_FRICTION = {FRICTION_CLAIMS[False]: "off", FRICTION_CLAIMS[True]: "on"}
 
 
 def add_arguments(parser) -> None:
