@@ -7,7 +7,7 @@ cd "$(dirname "$0")/.."
 Q=.venv/bin/qcar
 mkdir -p out
 test -f out/lab.key || $Q keygen --out out/lab
-$Q certify --controller velocity:-5000 --mass 45:125 --param-unc 0.4 --input-unc 0.2 --key out/lab.key --out out/cert_R5000.json
+$Q certify --controller velocity:-5000 --mass 45:125 --param-unc 0.4 --input-unc 0.2 --friction off --key out/lab.key --out out/cert_R5000.json
 rm -rf out/mc_R5000
 $Q campaign run rig/campaigns/velocity_5000.toml --certificate out/cert_R5000.json --trust out/lab.pub --out out/mc_R5000
 $Q campaign report out/mc_R5000 --trust out/lab.pub
