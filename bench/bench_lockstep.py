@@ -36,8 +36,9 @@ CONTROLLER = "velocity:-3000"
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def baseline_session_class(rev: str, into: Path):
-    """``Session`` of the qcar/hil package at git revision ``rev``, imported as its own package."""
+def baseline_package(rev: str, into: Path) -> str:
+    """The qcar/hil package of git revision ``rev`` as package ``qcar_hil_baseline`` in ``into``
+    (its name returned; ``into`` must be on sys.path, or given as a subprocess's path, to import it)."""
     pkg = into / "qcar_hil_baseline"
     pkg.mkdir()
     names = subprocess.run(["git", "-C", str(ROOT), "ls-tree", "--name-only", rev,
@@ -49,8 +50,14 @@ def baseline_session_class(rev: str, into: Path):
         (pkg / Path(name).name).write_bytes(subprocess.run(
             ["git", "-C", str(ROOT), "show", f"{rev}:{name}"], capture_output=True,
             check=True).stdout)
+    return pkg.name
+
+
+def baseline_session_class(rev: str, into: Path):
+    """``Session`` of the qcar/hil package at git revision ``rev``, imported as its own package."""
+    name = baseline_package(rev, into)
     sys.path.insert(0, str(into))
-    return importlib.import_module("qcar_hil_baseline.session").Session
+    return importlib.import_module(f"{name}.session").Session
 
 
 def bare_loop(p, road, n):

@@ -34,6 +34,7 @@ import time
 from pathlib import Path
 
 import qcar
+from bench_lockstep import baseline_package  # the same baseline package as the lockstep bench
 from qcar.hil.bus import RemoteServer
 from qcar.hil.rtsetup import RealtimeSetup
 from qcar.hil.session import Session
@@ -41,25 +42,9 @@ from qcar.plant.run import MAX_LIMIT_CYCLES
 
 ROAD = "iso8608:C"
 CONTROLLER = "velocity:-3000"
-ROOT = Path(__file__).resolve().parent.parent
 NO_LIMIT = MAX_LIMIT_CYCLES     # sensor-loss and watchdog cycles: a miss must not end the run
 MISS_GAP = 500_000             # [ns] a stall longer than this makes a 1 kHz tick miss
 BUSY = "import os, sys\nos.sched_setaffinity(0, {int(sys.argv[1])})\nwhile True:\n    pass\n"
-
-
-def baseline_package(rev: str, into: Path) -> str:
-    """The qcar/hil package of git revision ``rev`` as package ``qcar_hil_baseline`` in ``into``."""
-    pkg = into / "qcar_hil_baseline"
-    pkg.mkdir()
-    names = subprocess.run(["git", "-C", str(ROOT), "ls-tree", "--name-only", rev,
-                            "python/qcar/hil/"], capture_output=True, text=True).stdout.split()
-    if not names:
-        sys.exit(f"bench_realtime: --baseline {rev!r}: no python/qcar/hil/ at that revision")
-    for name in names:
-        (pkg / Path(name).name).write_bytes(subprocess.run(
-            ["git", "-C", str(ROOT), "show", f"{rev}:{name}"], capture_output=True,
-            check=True).stdout)
-    return pkg.name
 
 
 def session_class(package: str | None, path: Path | None):
