@@ -8,7 +8,7 @@
                       weighted rig plant (rig/weights.toml; the D-K iteration is qcar synth's default
                       and costs minutes), balanced truncation, Tustin at Ts
     certify_design    its robust-stability certificate on the sampled-data loop (the uncertainty the
-                      design assumed)
+                      design assumed, and the friction screening the default gate requires)
     compare_design    passive, velocity:-3000 and the controller at 45, 85 and 125 kg on ISO 8608 C
 
 The design's robust-performance μ is not recomputed here (qcar mu --rp does it); the certificate
@@ -106,14 +106,14 @@ def demo_key(spec: DemoSpec) -> DemoKey:
 
 def certify_gain(spec: DemoSpec, key: DemoKey) -> tuple[Path, dict]:
     """The certificate of the gain over the rig's payload range with qcar certify's defaults
-    (reduced LFR, the paper's input weight), CERT_FREQS frequencies: (its path, its result claims
-    with the mass range)."""
+    (reduced LFR, the paper's input weight, the friction screening: what the default gate
+    requires), CERT_FREQS frequencies: (its path, its result claims with the mass range)."""
     from qcar import certificate
     from qcar.plant.run import SafetyLimits
     from qcar.uncertainty import UncertaintySpec
 
     p = spec.params
-    unc = UncertaintySpec(m_range=(float(p.payload.m_min), float(p.payload.m_max)))
+    unc = UncertaintySpec(m_range=(float(p.payload.m_min), float(p.payload.m_max)), friction=True)
     cert = certificate.certify(p, spec.rig_source, spec.gain, unc, 1e-3, CERT_FREQS, SafetyLimits(),
                                certificate.load_private_key(key.private))
     path = spec.out / "certificate.json"
@@ -164,14 +164,16 @@ def synthesise_demo(spec: DemoSpec) -> DesignStep:
 
 def certify_design(spec: DemoSpec, design: DesignStep, key: DemoKey) -> tuple[Path, dict, float]:
     """The exported controller's robust-stability certificate on the sampled-data loop over the
-    design's uncertainty: (its path, its result claims, seconds)."""
+    design's uncertainty and the friction screening (what the default gate requires; the one H∞
+    step is designed friction-free): (its path, its result claims, seconds)."""
     import qcar
     from qcar import certificate
     from qcar.plant.run import SafetyLimits
 
     t0 = time.perf_counter()
     ctrl = qcar.controllers.DiscreteStateSpace.from_toml(design.path)
-    cert = certificate.certify(spec.params, spec.rig_source, ctrl, design.spec, 1e-3, CERT_FREQS, SafetyLimits(),
+    cert = certificate.certify(spec.params, spec.rig_source, ctrl, design.spec.replace(friction=True), 1e-3,
+                               CERT_FREQS, SafetyLimits(),
                                certificate.load_private_key(key.private))
     path = spec.out / "certificate_mu_demo.json"
     certificate.save(cert, path)

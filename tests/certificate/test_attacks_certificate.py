@@ -138,6 +138,11 @@ def test_a_gate_file_with_input_unc_0_does_not_lower_the_floor_silently(tmp_path
     (lambda g: g.write_text("[maximum]\nage_days = -1\n"), "maximum.age_days = -1"),
     (lambda g: g.write_text("weaker_than_defaults = 1\n"), "weaker_than_defaults = 1: must be true or false"),
     (lambda g: g.write_text("trusted_keys = 'lab.pub'\n"), "trusted_keys = 'lab.pub'"),
+    (lambda g: g.write_text("[minimum]\nfriction = 'on'\n"),
+     "minimum.friction = 'on': allowed are 'none', 'screening', 'absstab' (weakest first)"),
+    (lambda g: g.write_text("[minimum]\nfriction = 'Screening'\n"), "minimum.friction = 'Screening': allowed are"),
+    (lambda g: g.write_text("[minimum]\nfriction = true\n"), "minimum.friction = True: allowed are 'none'"),
+    (lambda g: g.write_text("[minimum]\nfriction = 2\n"), "minimum.friction = 2: allowed are 'none'"),
 ])
 def test_a_gate_file_that_is_not_a_readable_gate_file_is_an_error_not_the_defaults(
         tmp_path, keys, capsys, cert_path, rig, make, says):
@@ -147,6 +152,141 @@ def test_a_gate_file_that_is_not_a_readable_gate_file_is_an_error_not_the_defaul
                     "--rig", str(rig_file))
     one_line(capsys, code, str(gate), says)
     assert not log.exists()
+
+
+# ------------------------------------------------------------------ the friction the proof must cover
+
+@pytest.fixture(scope="module")
+def ff_cert(keys, ff_rig):
+    """A real friction-free certificate of velocity:-3000 (--friction off), signed at ``ff_rig``."""
+    path = keys / "ff-cert.json"
+    assert main(["certify", "--controller", "velocity:-3000", "--freqs", "20", "--friction", "off",
+                 "--rig", str(ff_rig), "--key", str(keys / "lab.key"), "--out", str(path)]) == 0
+    return path
+
+
+def test_the_default_gate_refuses_a_friction_free_certificate_and_one_made_before_the_entry(
+        tmp_path, keys, capsys, ff_cert, rig):
+    claims = json.loads(ff_cert.read_text())["claims"]
+    assert claims["uncertainty"]["friction"] == "none" and claims["result"]["robustly_stable"]
+    code, log = hil(tmp_path, "--certificate", str(ff_cert), "--trust", str(keys / "lab.pub"))
+    one_line(capsys, code, "friction model 'none' ('none': friction-free) is less than the rig requires",
+             "friction >= 'screening'", "`[minimum] friction` of the rig's gate (default; set it in RIG.gate.toml "
+             "next to the --rig file)", "certify it with `--friction on`",
+             "set [minimum] friction = 'none' with weaker_than_defaults = true in RIG.gate.toml next to the --rig file")
+    assert not log.exists()
+    # a certificate made before claims.uncertainty.friction existed is friction-free: refused the same way
+    del claims["uncertainty"]["friction"]
+    old = resigned(keys, tmp_path, claims, "before.json")
+    code, log = hil(tmp_path, "--certificate", str(old), "--trust", str(keys / "lab.pub"))
+    one_line(capsys, code, "friction model none (the certificate has no friction entry) ('none': friction-free)",
+             "friction >= 'screening'", "certify it with `--friction on`")
+    # a gate file that says nothing of friction asks for the default, and the refusal names that file
+    rig_file, gate = rig_with_gate(tmp_path, rig, f'trusted_keys = ["{keys / "lab.pub"}"]\n')
+    code, log = hil(tmp_path, "--certificate", str(ff_cert), "--rig", str(rig_file))
+    one_line(capsys, code, "friction >= 'screening'", f"in {gate}")
+    assert not log.exists()
+
+
+def test_a_gate_that_takes_friction_free_proofs_runs_them_and_says_so_every_time(tmp_path, keys, capsys,
+                                                                                 ff_cert, ff_rig):
+    """At ff_rig both the friction-free certificate and the one without the entry re-verify and run
+    (the entry-less one is read as friction-free, its proof the friction-free loop's), with the
+    weakening in every summary."""
+    claims = json.loads(ff_cert.read_text())["claims"]
+    del claims["uncertainty"]["friction"]
+    old = resigned(keys, tmp_path, claims, "before.json")
+    for name, cert in (("ff", ff_cert), ("before", old)):
+        code, log = hil(tmp_path / name, "--certificate", str(cert), "--rig", str(ff_rig))
+        err = capsys.readouterr().err
+        assert code == 0, err
+        assert "WARNING: this rig's gate asks less than the default gate: [minimum] friction = 'none'" in err
+        [weakened] = json.loads((log / "summary.json").read_text())["gate"]["policy_warnings"]
+        assert "is below the default 'screening'" in weakened and str(ff_rig.with_suffix(".gate.toml")) in weakened
+
+
+def test_a_gate_file_that_takes_friction_free_proofs_must_say_it_is_weaker(tmp_path, keys, capsys, ff_cert, rig):
+    rig_file, gate = rig_with_gate(tmp_path, rig, f'trusted_keys = ["{keys / "lab.pub"}"]\n'
+                                   '[minimum]\nfriction = "none"\n')
+    code, log = hil(tmp_path, "--certificate", str(ff_cert), "--rig", str(rig_file))
+    one_line(capsys, code, str(gate), "[minimum] friction = 'none' is below the default 'screening'",
+             "weaker_than_defaults = true")
+    assert not log.exists()
+
+
+def test_the_screening_passes_a_gate_that_asks_for_it_and_absstab_refuses_it(tmp_path, keys, capsys, cert_path,
+                                                                             rig, monkeypatch):
+    assert json.loads(cert_path.read_text())["claims"]["uncertainty"]["friction"] == "strut-damping-df-disc"
+    rig_file, gate = rig_with_gate(tmp_path, rig, f'trusted_keys = ["{keys / "lab.pub"}"]\n'
+                                   '[minimum]\nfriction = "screening"\n')
+    code, log = hil(tmp_path / "a", "--certificate", str(cert_path), "--rig", str(rig_file))
+    err = capsys.readouterr().err
+    assert code == 0 and "WARNING" not in err, err
+    assert json.loads((log / "summary.json").read_text())["gate"]["policy_warnings"] == []
+    strict, gate = rig_with_gate(tmp_path, rig, f'trusted_keys = ["{keys / "lab.pub"}"]\n'
+                                 '[minimum]\nfriction = "absstab"\n', name="strict")
+    code, log = hil(tmp_path / "b", "--certificate", str(cert_path), "--rig", str(strict))
+    one_line(capsys, code, "friction model 'strut-damping-df-disc' ('screening': the friction screening only) is "
+             f"less than the rig requires (friction >= 'absstab': `[minimum] friction` in {gate})",
+             "certify it with `--friction absstab` (velocity feedback only)",
+             f"or lower `[minimum] friction` in {gate}")
+    assert not log.exists()
+    # certify asks the same question before its analysis, and signs nothing
+    import qcar.certificate.produce as produce
+    monkeypatch.setattr(produce, "analyse", lambda *a: pytest.fail("the analysis ran"))
+    out = tmp_path / "screened.json"
+    code = main(["certify", "--controller", "velocity:-3000", "--freqs", "20", "--rig", str(strict),
+                 "--key", str(keys / "lab.key"), "--out", str(out)])
+    one_line(capsys, code, "friction strut-damping-df-disc: this rig's gate would refuse the certificate",
+             "friction >= 'absstab'", str(gate), "nothing signed")
+    assert not out.exists()
+
+
+def test_certify_friction_off_refuses_to_sign_for_a_gate_that_requires_the_screening(tmp_path, keys, capsys, rig,
+                                                                                     monkeypatch):
+    import qcar.certificate.produce as produce
+    monkeypatch.setattr(produce, "analyse", lambda *a: pytest.fail("the analysis ran"))
+    rig_file, gate = rig_with_gate(tmp_path, rig, '[minimum]\nfriction = "screening"\n')
+    for where, extra in (("RIG.gate.toml next to the --rig file", []), (str(gate), ["--rig", str(rig_file)])):
+        out = tmp_path / "ff.json"
+        code = main(["certify", "--controller", "velocity:-3000", "--freqs", "20", "--friction", "off", *extra,
+                     "--key", str(keys / "lab.key"), "--out", str(out)])
+        one_line(capsys, code, "friction none: this rig's gate would refuse the certificate: friction model 'none'",
+                 "friction >= 'screening'", "certify it with `--friction on`",
+                 f"weaker_than_defaults = true in {where}", "nothing signed")
+        assert not out.exists()
+
+
+def test_every_friction_model_a_certificate_can_name_has_a_level():
+    """The gate's table covers every name the uncertainty model writes (a new test is one entry there),
+    lists only names a certificate can carry, and credits a name it does not know with no more than
+    its screening."""
+    from qcar.certificate import policy
+    from qcar.uncertainty.spec import FRICTION_TESTS, UncertaintySpec
+
+    written = {UncertaintySpec(friction=f, friction_test=t).friction_name()
+               for f in (False, True) for t in FRICTION_TESTS if f or t == "none"}
+    assert written <= set(policy.FRICTION_LEVEL_OF_CLAIM)
+    for name, level in policy.FRICTION_LEVEL_OF_CLAIM.items():
+        spec = UncertaintySpec.from_claims({"mass_range": [45.0, 125.0], "param_unc": 0.0, "input_unc": 0.05,
+                                            "lfr": "reduced", "order": 2, "friction": name})
+        assert level == ("none" if not spec.friction else "screening" if spec.friction_test == "none" else "absstab")
+    assert policy.friction_level("strut-damping-df-disc+some-new-test") == "screening"
+    assert policy.friction_level("something-else") == "none"
+    assert policy.FRICTION_LEVELS == ("none", "screening", "absstab")
+
+
+@pytest.mark.parametrize("minimum, refused_below", [("none", []), ("screening", ["none"]),
+                                                     ("absstab", ["none", "screening"])])
+def test_each_minimum_refuses_exactly_the_models_below_it(minimum, refused_below):
+    from qcar.certificate import policy
+
+    gate = policy.Policy(min_friction=minimum, min_mass_range=(45.0, 125.0))
+    for name, level in policy.FRICTION_LEVEL_OF_CLAIM.items():
+        unc = {"mass_range": [45.0, 125.0], "param_unc": 0.0, "input_unc": 0.05, "lfr": "reduced", "order": 2,
+               "friction": name}
+        why = policy.uncertainty_refusals(unc, gate)
+        assert bool(why) == (level in refused_below), (name, why)
 
 
 # ------------------------------------------------------------------ what certify signs, keys, age

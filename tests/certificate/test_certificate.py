@@ -31,15 +31,16 @@ SS = "rig/controllers/example_ss.toml"
 
 
 @pytest.fixture(scope="module")
-def ss_cert(keys):
+def ss_cert(keys, ff_rig):
     """One certificate of the example state-space controller for the module (the gate's
     re-verification re-runs its analysis once per process). Friction-free: the example (R = -3000
     behind a 50 Hz low-pass) is not certified over 45-125 kg by the friction screening's error disc
     (its upper bound reaches 1 at the end of the damping map); these tests are about the binding
-    and the proof of a state-space certificate."""
+    and the proof of a state-space certificate, so they run at a rig whose gate takes a
+    friction-free proof (``ff_rig``: every run passes ``--rig`` of it, :func:`ss_gated`)."""
     path = keys / "ss-cert.json"
-    assert main(["certify", "--controller", SS, "--freqs", "20", "--friction", "off", "--key", str(keys / "lab.key"),
-                 "--out", str(path)]) == 0
+    assert main(["certify", "--controller", SS, "--freqs", "20", "--friction", "off", "--rig", str(ff_rig),
+                 "--key", str(keys / "lab.key"), "--out", str(path)]) == 0
     return path
 
 
@@ -63,8 +64,14 @@ def gated(keys, cert, *extra):
     return ["--certificate", str(cert), "--trust", str(keys / "lab.pub"), *extra]
 
 
-def refused(capsys, tmp_path, keys, cert, says, controller="velocity:-3000", mass="60", extra=()):
-    code, log = hil(tmp_path, controller, mass, *gated(keys, cert, *extra))
+def ss_gated(keys, cert, *extra):
+    """:func:`gated` at the rig of ``ff_rig`` (a gate that takes friction-free proofs)."""
+    return gated(keys, cert, "--rig", str(keys / "ff.toml"), *extra)
+
+
+def refused(capsys, tmp_path, keys, cert, says, controller="velocity:-3000", mass="60", extra=(), ff=False):
+    """qcar hil refuses ``cert`` saying ``says`` (``ff``: at the rig of ``ff_rig``)."""
+    code, log = hil(tmp_path, controller, mass, *(ss_gated if ff else gated)(keys, cert, *extra))
     err = capsys.readouterr().err
     assert code == 2, err
     assert err.startswith("qcar hil: error: ") and says in err, err
@@ -332,10 +339,14 @@ def test_a_certified_state_space_controller_runs_gated_and_a_reformatted_file_is
                     'A = [[7.304026910486456e-1]]\nB = [[0.2695973089513544, 0, 0]]\n'
                     'C = [[-3e3]]\nD = [[0, -0.0, 0]]\n')
     for name, controller in (("ok", SS), ("same", str(same))):
-        code, log = hil(tmp_path / name, controller, "60", *gated(keys, ss_cert))
+        code, log = hil(tmp_path / name, controller, "60", *ss_gated(keys, ss_cert))
         assert code == 0, name
         summary = json.loads((log / "summary.json").read_text())
         gate = summary["gate"]
+        # the rig's gate takes this friction-free proof only because its file says so, and the summary says it
+        [weakened] = gate["policy_warnings"]
+        assert "[minimum] friction = 'none' is below the default 'screening'" in weakened and "ff.gate.toml" in weakened
+        assert any("friction none (rig minimum met, friction >= 'none'" in line for line in gate["verified"])
         claims = json.loads(ss_cert.read_text())["claims"]
         assert any(claims["controller"]["sha256"] in line for line in gate["verified"])
         assert any("re-verified" in line and "no optimisation" in line for line in gate["verified"])
@@ -358,13 +369,13 @@ def test_a_certified_state_space_controller_runs_gated_and_a_reformatted_file_is
 ])
 def test_an_edited_state_space_file_is_refused(ss_cert, keys, tmp_path, capsys, old, new, says):
     edited = ss_file(tmp_path, "edited.toml", old, new)
-    refused(capsys, tmp_path, keys, ss_cert, says, controller=str(edited))
+    refused(capsys, tmp_path, keys, ss_cert, says, controller=str(edited), ff=True)
 
 
 def test_a_controller_sampled_at_another_rate_than_the_run_says_so(ss_cert, keys, tmp_path, capsys):
     edited = ss_file(tmp_path, "slow.toml", "Ts = 0.001", "Ts = 0.002")
     refused(capsys, tmp_path, keys, ss_cert, "differs from the run's --Ts 0.001 s",
-            controller=str(edited))
+            controller=str(edited), ff=True)
 
 
 @pytest.mark.parametrize("controller, cert, says", [
@@ -376,11 +387,11 @@ def test_a_certificate_of_the_other_kind_is_refused(ss_cert, cert_path, keys, tm
                                                     controller, cert, says):
     # example_ss.toml is velocity feedback -3000 behind a 50 Hz filter: close, but not certified
     refused(capsys, tmp_path, keys, ss_cert if cert == "ss" else cert_path, says,
-            controller=controller)
+            controller=controller, ff=True)
 
 
 def test_a_state_space_run_outside_the_certified_masses_is_refused(ss_cert, keys, tmp_path, capsys):
-    refused(capsys, tmp_path, keys, ss_cert, "--mass 130 kg is outside", controller=SS, mass="130")
+    refused(capsys, tmp_path, keys, ss_cert, "--mass 130 kg is outside", controller=SS, mass="130", ff=True)
 
 
 def _velocity_claims_for_the_ss_file(c, ss_cert):
@@ -406,7 +417,7 @@ def _velocity_claims_for_the_ss_file(c, ss_cert):
 ])
 def test_schema_attacks_on_a_state_space_certificate(ss_cert, keys, tmp_path, capsys, edit, says):
     refused(capsys, tmp_path, keys, forge(tmp_path, ss_cert, keys, edit, resign="lab.key"), says,
-            controller=SS)
+            controller=SS, ff=True)
 
 
 def test_a_velocity_certificate_relabelled_as_the_state_space_controller_is_refused(
@@ -414,14 +425,14 @@ def test_a_velocity_certificate_relabelled_as_the_state_space_controller_is_refu
     forged = forge(tmp_path, cert_path, keys, lambda c: _velocity_claims_for_the_ss_file(c, ss_cert),
                    resign="lab.key")
     refused(capsys, tmp_path, keys, forged, "claims.loop: must have exactly the entries",
-            controller=SS)
+            controller=SS, ff=True)
 
 
 def test_an_optimistic_state_space_claim_is_re_analysed(ss_cert, keys, tmp_path, capsys):
     forged = forge(tmp_path, ss_cert, keys, lambda c: c["claims"]["result"].update(
         mu_upper_peak=0.1), resign="lab.key")
     refused(capsys, tmp_path, keys, forged, "above the claimed 0.1: the claims do not hold",
-            controller=SS)
+            controller=SS, ff=True)
     # the proof of a state-space claim cannot be re-run without the controller it names
     claims = json.loads(ss_cert.read_text())["claims"]
     with pytest.raises(certificate.CertificateError, match="can only be checked with the controller"):

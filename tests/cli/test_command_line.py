@@ -94,6 +94,7 @@ def test_demo_runs_the_whole_flow(capsys, tmp_path):
     cert = json.loads((out / "certificate.json").read_text())
     result = cert["claims"]["result"]  # a signed certificate (qcar.certificate)
     assert result["robustly_stable"] and result["mu_upper_peak"] < 1
+    assert cert["claims"]["uncertainty"]["friction"] == "strut-damping-df-disc"   # what the default gate requires
     summary = json.loads((out / "hil" / "summary.json").read_text())
     assert summary["ended"] == "completed" and summary["gate"]["checked"]
     assert (out / "hil" / "bus.log").stat().st_size > 10_000

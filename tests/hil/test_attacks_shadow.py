@@ -133,9 +133,11 @@ def ss_cert(tmp_path_factory):
     assert main(["keygen", "--out", str(d / "lab")]) == 0
     # These tests are about the shadow, not the friction: the example (R = -3000 through a 50 Hz
     # low-pass) is not certified over 45-125 kg by the friction screening's error disc (its upper
-    # bound reaches 1 at the end of the damping map), so it is certified friction-free, which the
-    # default gate accepts.
-    assert main(["certify", "--controller", SS, "--freqs", "20", "--friction", "off",
+    # bound reaches 1 at the end of the damping map), so it is certified friction-free, at a rig
+    # whose gate file takes that (the default gate requires the screening).
+    qcar.Params.testrig().save(d / "rig.toml")
+    (d / "rig.gate.toml").write_text('weaker_than_defaults = true\n[minimum]\nfriction = "none"\n')
+    assert main(["certify", "--controller", SS, "--freqs", "20", "--friction", "off", "--rig", str(d / "rig.toml"),
                  "--key", str(d / "lab.key"), "--out", str(d / "ss.json")]) == 0
     return d
 
@@ -143,7 +145,8 @@ def ss_cert(tmp_path_factory):
 def _split(tmp_path, ss_cert, controller_cmd):
     from qcar.hil.bus import RemoteServer
     common = ["--controller", SS, "--mass", "45", "--road", "iso8608:C", "--duration", "0.5", "--quiet",
-              "--certificate", str(ss_cert / "ss.json"), "--trust", str(ss_cert / "lab.pub")]
+              "--certificate", str(ss_cert / "ss.json"), "--trust", str(ss_cert / "lab.pub"),
+              "--rig", str(ss_cert / "rig.toml")]
     with RemoteServer() as server:
         plant = subprocess.Popen([sys.executable, "-m", "qcar.hil", "--node", "plant", "--bus", server.spec,
                                   "--log-dir", str(tmp_path / "plant"), *common],

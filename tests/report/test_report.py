@@ -106,9 +106,13 @@ def test_a_state_space_certificate_is_drawn_on_the_unit_circle_up_to_nyquist(mad
     [0, pi / Ts] without a gap, and the re-analysed curve (the controller file found by the digest
     the claims name) lies below them."""
     cert = tmp_path / "ss.json"
-    # friction-free: the screening's error disc does not certify the example over 45-125 kg
+    # friction-free: the screening's error disc does not certify the example over 45-125 kg; at a rig
+    # whose gate file takes a friction-free proof (the default gate requires the screening)
+    qcar.Params.testrig().save(tmp_path / "rig.toml")
+    (tmp_path / "rig.gate.toml").write_text('weaker_than_defaults = true\n[minimum]\nfriction = "none"\n')
     code, _, err = run_qcar(capsys, "certify", "--controller", "rig/controllers/example_ss.toml", "--freqs", "20",
-                            "--friction", "off", "--key", made.keys / "lab.key", "--out", cert)
+                            "--friction", "off", "--rig", tmp_path / "rig.toml", "--key", made.keys / "lab.key",
+                            "--out", cert)
     assert code == 0, err
     claims = json.loads(cert.read_text())["claims"]
     Ts = claims["loop"]["Ts"]

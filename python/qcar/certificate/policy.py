@@ -5,7 +5,8 @@ uncertainty, the maximum age) and the check of a certificate against a run (:fun
 a regular file of bounded size, a schema violation (types, sizes, finite numbers), a signature
 by a key the rig does not trust, claims about another rig, controller, Ts or safety options, a
 controller whose design point is no trim of the rig, an uncertainty smaller than the rig's
-required minimum, a mass outside the range, μ >= 1, an expired or too old certificate -- and
+required minimum (a friction model below the rig's included), a mass outside the range, μ >= 1,
+an expired or too old certificate -- and
 then re-verifies the proof itself (qcar.certificate.proof.verify_proof). :func:`refusals` is the
 part that needs no file: ``qcar certify`` asks it about the claims it is about to sign, so the
 certifier and the gate cannot disagree.
@@ -18,6 +19,7 @@ The gate file ``RIG.gate.toml`` next to the rig file::
     param_unc = 0.1                     # default 0
     input_unc = 0.05                    # default 0.05
     mass_range = [45.0, 125.0]          # default: the rig's payload range
+    friction = "screening"              # default "screening"; "none" < "screening" < "absstab"
     [maximum]
     age_days = 365                      # default 365
     [require]
@@ -26,9 +28,16 @@ The gate file ``RIG.gate.toml`` next to the rig file::
     min_runs = 100                      # (with nonlinear_evidence) the evidence's runs at least
     max_bump_m = 0.05                   # (with nonlinear_evidence) its largest bump at least [m]
 
-A policy that asks less than the defaults (a lower uncertainty, a narrower mass range, a longer
-age) is refused unless the file says ``weaker_than_defaults = true``; then every run warns and
-the summary records it (:attr:`Policy.weakened`).
+``[minimum] friction`` is the strut friction the proof must cover (claims.uncertainty.friction, by
+:data:`FRICTION_LEVEL_OF_CLAIM`): "none" takes a friction-free proof (``--friction off``, or a
+certificate made before the entry existed), "screening" the strut-damping screening model
+(``--friction on``, what ``qcar mu`` assumes by default), "absstab" the screening and an
+absolute-stability test of the stick-slip switching (``--friction absstab``).
+
+A policy that asks less than the defaults (a lower uncertainty, a narrower mass range, a friction
+model below the screening, a longer age) is refused unless the file says
+``weaker_than_defaults = true``; then every run warns and the summary records it
+(:attr:`Policy.weakened`).
 """
 from __future__ import annotations
 
@@ -41,6 +50,7 @@ import tomllib
 
 from qcar.io.exactnum import exact
 from qcar.plant.run import RunConditions
+from qcar.uncertainty.spec import FRICTION_CLAIMS
 
 from .claims import (
     LOOP_MODELS,
@@ -62,13 +72,42 @@ from .keys import load_public_keys, verify_signature
 from .proof import verify_proof
 
 __all__ = ["Policy", "check", "verify", "refusals", "uncertainty_refusals", "binding_refusals", "DEFAULT_MIN_PARAM_UNC",
-           "DEFAULT_MIN_INPUT_UNC", "DEFAULT_MAX_AGE_DAYS", "CLOCK_SKEW"]
+           "DEFAULT_MIN_INPUT_UNC", "DEFAULT_MAX_AGE_DAYS", "CLOCK_SKEW", "FRICTION_LEVELS", "FRICTION_LEVEL_OF_CLAIM",
+           "DEFAULT_MIN_FRICTION", "friction_level"]
 
 DEFAULT_MIN_PARAM_UNC = 0.0
 DEFAULT_MIN_INPUT_UNC = 0.05     # what qcar mu assumes by default (the paper's input weight)
 DEFAULT_MAX_AGE_DAYS = 365.0
 MAX_AGE_DAYS = 36500.0           # the largest [maximum] age_days a gate file may give
 CLOCK_SKEW = timedelta(minutes=10)   # a certificate "created" this far in the future is still taken
+
+# What the proof covers of the strut friction, weakest first ([minimum] friction of the gate file).
+FRICTION_LEVELS = ("none", "screening", "absstab")
+DEFAULT_MIN_FRICTION = "screening"    # what qcar mu and qcar certify assume by default (--friction on)
+# claims.uncertainty.friction (the model and its test by name) -> its level; a new friction test is
+# one entry here. A certificate without the entry is friction-free.
+FRICTION_LEVEL_OF_CLAIM = {
+    FRICTION_CLAIMS[False]: "none",
+    FRICTION_CLAIMS[True]: "screening",
+    f"{FRICTION_CLAIMS[True]}+zames-falb-gridded": "absstab",
+}
+# how to get a certificate of each level
+_FRICTION_OPTION = {"none": "off", "screening": "on", "absstab": "absstab"}
+_FRICTION_MEANING = {"none": "'none': friction-free", "screening": "'screening': the friction screening only",
+                     "absstab": "'absstab': the screening and the absolute-stability test"}
+
+
+def friction_level(name: str) -> str:
+    """The level (FRICTION_LEVELS) of claims.uncertainty.friction ``name``. A name this table does
+    not list counts for no more than what its first part surely proves (the screening, or nothing):
+    the gate never credits a test it does not know."""
+    if name in FRICTION_LEVEL_OF_CLAIM:
+        return FRICTION_LEVEL_OF_CLAIM[name]
+    return "screening" if name.startswith(FRICTION_CLAIMS[True] + "+") else "none"
+
+
+def _rank(level: str) -> int:
+    return FRICTION_LEVELS.index(level)
 
 
 @dataclass(frozen=True)
@@ -78,7 +117,8 @@ class Policy:
 
     From ``RIG.gate.toml`` next to the rig file (see the module docstring) and ``--trust
     KEY.pub``. The minimum defaults to what ``qcar mu`` assumes by default: the rig's whole payload
-    range, input uncertainty 0.05, no parameter uncertainty; the maximum age to a year.
+    range, input uncertainty 0.05, no parameter uncertainty, the friction screening; the maximum
+    age to a year.
     """
 
     keys: tuple = ()                # Ed25519PublicKey objects
@@ -86,6 +126,7 @@ class Policy:
     min_input_unc: float = DEFAULT_MIN_INPUT_UNC
     min_mass_range: tuple | None = None   # None: the rig's payload.m_min:m_max
     max_age_days: float = DEFAULT_MAX_AGE_DAYS
+    min_friction: str = DEFAULT_MIN_FRICTION   # a FRICTION_LEVELS entry
     source: str = "defaults"
     gate_file: str | None = None    # where the rig's gate file is (or would be)
     weakened: tuple = ()            # what the gate file asks less of than the defaults, one line each
@@ -120,7 +161,7 @@ class Policy:
 
 
 _TOP = {"trusted_keys", "minimum", "maximum", "require", "weaker_than_defaults"}
-_MINIMUM = {"param_unc", "input_unc", "mass_range"}
+_MINIMUM = {"param_unc", "input_unc", "mass_range", "friction"}
 _MAXIMUM = {"age_days"}
 _REQUIRE = {"nonlinear_evidence", "min_runs", "max_bump_m"}
 MAX_EVIDENCE_RUNS = 10_000_000
@@ -162,6 +203,8 @@ def _read_gate_file(path: Path, params):
             kw[key] = check_number(minimum[name], f"{path}: minimum.{name}", 0.0, 1.0)
     if "mass_range" in minimum:
         kw["min_mass_range"] = check_mass_range(minimum["mass_range"], f"{path}: minimum.mass_range")
+    if "friction" in minimum:
+        kw["min_friction"] = _check_friction_level(minimum["friction"], path)
     if "age_days" in maximum:
         kw["max_age_days"] = check_number(maximum["age_days"], f"{path}: maximum.age_days", 0.0,
                                           MAX_AGE_DAYS)
@@ -173,6 +216,13 @@ def _read_gate_file(path: Path, params):
                                "weaker_than_defaults = true (every run then warns)")
     kw["weakened"] = tuple(f"{line} ({path}, weaker_than_defaults = true)" for line in weaker)
     return kw, listed
+
+
+def _check_friction_level(value, path) -> str:
+    if not (isinstance(value, str) and value in FRICTION_LEVELS):
+        raise CertificateError(f"{path}: minimum.friction = {value!r}: allowed are "
+                               f"{', '.join(repr(v) for v in FRICTION_LEVELS)} (weakest first)")
+    return value
 
 
 def _read_require(require: dict, path) -> dict:
@@ -207,6 +257,9 @@ def _weaker(kw: dict, params) -> list[str]:
         if lo > plo or hi < phi:
             out.append(f"[minimum] mass_range = [{lo:g}, {hi:g}] kg is narrower than the default, "
                        f"the rig's payload range [{plo:g}, {phi:g}] kg")
+    if _rank(kw.get("min_friction", DEFAULT_MIN_FRICTION)) < _rank(DEFAULT_MIN_FRICTION):
+        out.append(f"[minimum] friction = {kw['min_friction']!r} is below the default "
+                   f"{DEFAULT_MIN_FRICTION!r} (a proof that leaves out the strut's stick-slip friction)")
     if kw.get("max_age_days", DEFAULT_MAX_AGE_DAYS) > DEFAULT_MAX_AGE_DAYS:
         out.append(f"[maximum] age_days = {kw['max_age_days']:g} is above the default "
                    f"{DEFAULT_MAX_AGE_DAYS:g}")
@@ -227,7 +280,29 @@ def uncertainty_refusals(unc: dict, policy: Policy) -> list[str]:
     if unc["input_unc"] < policy.min_input_unc:
         why.append(f"input_unc {unc['input_unc']:g} is less than the rig requires (input_unc >= "
                    f"{policy.min_input_unc:g}: {policy.setting('minimum', 'input_unc')})")
+    why += _friction_refusals(unc, policy)
     return why
+
+
+def _friction_refusals(unc: dict, policy: Policy) -> list[str]:
+    """Why the friction model of claims.uncertainty ``unc`` is below what ``policy`` requires."""
+    name = unc.get("friction", FRICTION_CLAIMS[False])
+    level, need = friction_level(name), policy.min_friction
+    if _rank(level) >= _rank(need):
+        return []
+    shown = repr(name) if "friction" in unc else "none (the certificate has no friction entry)"
+    fix = f"certify it with `--friction {_FRICTION_OPTION[need]}`"
+    if need == "absstab":
+        fix += " (velocity feedback only)"
+    if _rank(level) < _rank(DEFAULT_MIN_FRICTION):      # (the default gate asks for more: say how to weaken it)
+        where = policy.gate_file or "RIG.gate.toml next to the --rig file"
+        fix += (f", or, if this rig may run on such a proof, set [minimum] friction = {level!r} with "
+                f"weaker_than_defaults = true in {where}")
+    else:
+        fix += f", or lower {policy.setting('minimum', 'friction')}"
+    return [f"friction model {shown} ({_FRICTION_MEANING[level]}) is less than the rig requires "
+            f"(friction >= {need!r}: {policy.setting('minimum', 'friction')}): the proof does not cover what "
+            f"the strut's stick-slip friction can do to the loop; {fix}"]
 
 
 def _age_refusals(c: dict, policy: Policy, now: datetime) -> list[str]:

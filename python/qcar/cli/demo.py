@@ -65,7 +65,7 @@ def run(args) -> int:
     key = demo.demo_key(spec)
     cert_path, summary = demo.certify_gain(spec, key)
     print(f"mu analysis (reduced LFR, m_C in [{summary['mass_range'][0]:g}, {summary['mass_range'][1]:g}] kg, "
-          f"input uncertainty (s+20)/(s+400)): mu upper peak {summary['mu_upper_peak']:.3f}, lower "
+          f"input uncertainty (s+20)/(s+400), friction screening): mu upper peak {summary['mu_upper_peak']:.3f}, lower "
           f"{summary['mu_lower_peak']:.3f} -> "
           f"{'robustly stable' if summary['robustly_stable'] else 'NOT robustly stable'}; wrote {cert_path} "
           f"(signed with the demo key {key.private}; {_took(t0)})")
@@ -97,7 +97,7 @@ def _synthesis(spec, key, out: Path, skip_hil: bool) -> int:
           f"Tustin at 1 ms; wrote {d.path} ({d.seconds:.1f} s)")
     cert_path, res, seconds = demo.certify_design(spec, d, key)
     mu = res["mu_upper_peak"]
-    print(f"certify (sampled-data loop, ZOH and one-sample delay): RS mu upper peak "
+    print(f"certify (sampled-data loop, ZOH and one-sample delay, friction screening): RS mu upper peak "
           f"{'inf' if mu is None else f'{mu:.3f}'} -> "
           f"{'robustly stable' if res['robustly_stable'] else 'NOT robustly stable'}; wrote {cert_path} "
           f"({seconds:.1f} s)")

@@ -2,7 +2,7 @@
 
 Certificates come from ``qcar certify --key`` (qcar.certificate): the drive is enabled only with
 one signed by a key the rig trusts, whose claims cover this run exactly (rig, controller, Ts,
-loop delay, safety options, mass, at least the rig's minimum uncertainty) and whose proof
+loop delay, safety options, mass, at least the rig's minimum uncertainty and friction model) and whose proof
 re-verifies. Nonlinear evidence a certificate carries (a campaign verdict of the same controller on
 the nonlinear rig, qcar.certificate.evidence) must be bound to it, and a rig whose RIG.gate.toml
 says ``[require] nonlinear_evidence = true`` refuses a certificate without it. ``--no-gate`` skips the check for experiments; it is loud and recorded in
@@ -94,8 +94,9 @@ def decide(certificate: str | Path | None, no_gate: bool, run=None, rig_path=Non
                 _controller_line(claims),
                 f"safety {claims['safety']}",
                 f"uncertainty m_C [{unc['mass_range'][0]:g}, {unc['mass_range'][1]:g}] kg, "
-                f"param_unc {unc['param_unc']:g}, input_unc {unc['input_unc']:g} (rig minimum "
-                f"met: {policy.source})",
+                f"param_unc {unc['param_unc']:g}, input_unc {unc['input_unc']:g}, friction "
+                f"{unc.get('friction', 'none')} (rig minimum met, friction >= {policy.min_friction!r}: "
+                f"{policy.source})",
                 f"created {claims['created']}, valid until {claims.get('valid_until', '-')} (rig "
                 f"maximum age {policy.max_age_days:g} days)",
                 f"proof re-verified: the D-G scalings of {claims['proof_checked']['n_intervals']} "
