@@ -257,6 +257,21 @@ def test_certify_friction_off_refuses_to_sign_for_a_gate_that_requires_the_scree
         assert not out.exists()
 
 
+def test_a_rig_without_strut_friction_takes_a_friction_free_proof_by_default(tmp_path, keys, capsys, rig):
+    """friction.model = "none": the rig has no stick-slip to cover, and qcar mu can only analyse it
+    friction-free, so its default gate asks for no friction model (and says nothing is weaker)."""
+    rig_file, _ = rig_with_gate(tmp_path, rig.replace(**{"friction.model": "none"}), None, name="smooth")
+    cert = tmp_path / "smooth.json"
+    assert main(["certify", "--controller", "velocity:-3000", "--freqs", "20", "--friction", "off",
+                 "--rig", str(rig_file), "--key", str(keys / "lab.key"), "--out", str(cert)]) == 0
+    out = capsys.readouterr().out
+    assert "friction none" in out and "this rig's gate (defaults) accepts it" in out and "WARNING" not in out
+    code, log = hil(tmp_path, "--certificate", str(cert), "--trust", str(keys / "lab.pub"), "--rig", str(rig_file))
+    err = capsys.readouterr().err
+    assert code == 0 and "WARNING" not in err, err
+    assert json.loads((log / "summary.json").read_text())["gate"]["policy_warnings"] == []
+
+
 def test_every_friction_model_a_certificate_can_name_has_a_level():
     """The gate's table covers every name the uncertainty model writes (a new test is one entry there),
     lists only names a certificate can carry, and credits a name it does not know with no more than

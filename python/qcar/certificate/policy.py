@@ -1,13 +1,13 @@
 """What a rig's gate demands of a μ certificate (:class:`Policy`: trusted keys, the minimum
-uncertainty, the maximum age) and the check of a certificate against a run (:func:`check`).
+uncertainty and friction model, the maximum age) and the check of a certificate against a run
+(:func:`check`).
 
 :func:`check` refuses, with the reason, anything that is not exactly covered: a file that is not
 a regular file of bounded size, a schema violation (types, sizes, finite numbers), a signature
 by a key the rig does not trust, claims about another rig, controller, Ts or safety options, a
 controller whose design point is no trim of the rig, an uncertainty smaller than the rig's
-required minimum (a friction model below the rig's included), a mass outside the range, μ >= 1,
-an expired or too old certificate -- and
-then re-verifies the proof itself (qcar.certificate.proof.verify_proof). :func:`refusals` is the
+required minimum, a friction model below the rig's (by default: a friction-free proof), a mass
+outside the range, μ >= 1, an expired or too old certificate -- and then re-verifies the proof itself (qcar.certificate.proof.verify_proof). :func:`refusals` is the
 part that needs no file: ``qcar certify`` asks it about the claims it is about to sign, so the
 certifier and the gate cannot disagree.
 
@@ -19,7 +19,8 @@ The gate file ``RIG.gate.toml`` next to the rig file::
     param_unc = 0.1                     # default 0
     input_unc = 0.05                    # default 0.05
     mass_range = [45.0, 125.0]          # default: the rig's payload range
-    friction = "screening"              # default "screening"; "none" < "screening" < "absstab"
+    friction = "screening"              # default "screening" ("none" for friction.model = "none");
+                                        # "none" < "screening" < "absstab"
     [maximum]
     age_days = 365                      # default 365
     [require]
@@ -28,11 +29,13 @@ The gate file ``RIG.gate.toml`` next to the rig file::
     min_runs = 100                      # (with nonlinear_evidence) the evidence's runs at least
     max_bump_m = 0.05                   # (with nonlinear_evidence) its largest bump at least [m]
 
-``[minimum] friction`` is the strut friction the proof must cover (claims.uncertainty.friction, by
-:data:`FRICTION_LEVEL_OF_CLAIM`): "none" takes a friction-free proof (``--friction off``, or a
-certificate made before the entry existed), "screening" the strut-damping screening model
-(``--friction on``, what ``qcar mu`` assumes by default), "absstab" the screening and an
-absolute-stability test of the stick-slip switching (``--friction absstab``).
+``[minimum] friction`` is what the proof must cover of the strut's stick-slip friction, read from
+claims.uncertainty.friction by :data:`FRICTION_LEVEL_OF_CLAIM`: "none" takes a friction-free proof
+(``--friction off``, or a certificate made before the entry existed), "screening" the
+strut-damping screening model (``--friction on``, what ``qcar mu`` assumes by default, hence the
+default; "none" for a rig without strut friction, ``friction.model = "none"``), "absstab" the screening and an absolute-stability test of the switching between stick
+and slip (``--friction absstab``). A refusal names the certificate's model, the required level,
+the gate file and how to get there.
 
 A policy that asks less than the defaults (a lower uncertainty, a narrower mass range, a friction
 model below the screening, a longer age) is refused unless the file says
@@ -73,7 +76,7 @@ from .proof import verify_proof
 
 __all__ = ["Policy", "check", "verify", "refusals", "uncertainty_refusals", "binding_refusals", "DEFAULT_MIN_PARAM_UNC",
            "DEFAULT_MIN_INPUT_UNC", "DEFAULT_MAX_AGE_DAYS", "CLOCK_SKEW", "FRICTION_LEVELS", "FRICTION_LEVEL_OF_CLAIM",
-           "DEFAULT_MIN_FRICTION", "friction_level"]
+           "DEFAULT_MIN_FRICTION", "friction_level", "default_min_friction"]
 
 DEFAULT_MIN_PARAM_UNC = 0.0
 DEFAULT_MIN_INPUT_UNC = 0.05     # what qcar mu assumes by default (the paper's input weight)
@@ -84,6 +87,7 @@ CLOCK_SKEW = timedelta(minutes=10)   # a certificate "created" this far in the f
 # What the proof covers of the strut friction, weakest first ([minimum] friction of the gate file).
 FRICTION_LEVELS = ("none", "screening", "absstab")
 DEFAULT_MIN_FRICTION = "screening"    # what qcar mu and qcar certify assume by default (--friction on)
+# (a rig without strut friction, friction.model = "none", can only be proved friction-free: its default is "none")
 # claims.uncertainty.friction (the model and its test by name) -> its level; a new friction test is
 # one entry here. A certificate without the entry is friction-free.
 FRICTION_LEVEL_OF_CLAIM = {
@@ -95,6 +99,9 @@ FRICTION_LEVEL_OF_CLAIM = {
 _FRICTION_OPTION = {"none": "off", "screening": "on", "absstab": "absstab"}
 _FRICTION_MEANING = {"none": "'none': friction-free", "screening": "'screening': the friction screening only",
                      "absstab": "'absstab': the screening and the absolute-stability test"}
+# what a proof of each level leaves out (a refusal says it)
+_FRICTION_GAP = {"none": "the proof leaves out what the strut's stick-slip friction can do to the loop",
+                 "screening": "the proof has no absolute-stability test of the switching between stick and slip"}
 
 
 def friction_level(name: str) -> str:
@@ -110,6 +117,12 @@ def _rank(level: str) -> int:
     return FRICTION_LEVELS.index(level)
 
 
+def default_min_friction(params) -> str:
+    """The default [minimum] friction of a rig: the screening, or "none" for a rig without strut
+    friction (qcar mu and qcar certify analyse it friction-free only)."""
+    return "none" if params.friction.model == "none" else DEFAULT_MIN_FRICTION
+
+
 @dataclass(frozen=True)
 class Policy:
     """What the rig requires of a certificate: trusted keys, the minimum uncertainty and the
@@ -117,8 +130,8 @@ class Policy:
 
     From ``RIG.gate.toml`` next to the rig file (see the module docstring) and ``--trust
     KEY.pub``. The minimum defaults to what ``qcar mu`` assumes by default: the rig's whole payload
-    range, input uncertainty 0.05, no parameter uncertainty, the friction screening; the maximum
-    age to a year.
+    range, input uncertainty 0.05, no parameter uncertainty, the friction screening (none on a rig
+    without strut friction); the maximum age to a year.
     """
 
     keys: tuple = ()                # Ed25519PublicKey objects
@@ -127,6 +140,7 @@ class Policy:
     min_mass_range: tuple | None = None   # None: the rig's payload.m_min:m_max
     max_age_days: float = DEFAULT_MAX_AGE_DAYS
     min_friction: str = DEFAULT_MIN_FRICTION   # a FRICTION_LEVELS entry
+    default_friction: str = DEFAULT_MIN_FRICTION   # the rig's default of it (default_min_friction)
     source: str = "defaults"
     gate_file: str | None = None    # where the rig's gate file is (or would be)
     weakened: tuple = ()            # what the gate file asks less of than the defaults, one line each
@@ -150,6 +164,8 @@ class Policy:
                 keys += [k for name in listed for k in load_public_keys(path.parent / name)]
         lo, hi = params.payload.m_min, params.payload.m_max
         kw.setdefault("min_mass_range", (float(lo), float(hi)))
+        kw["default_friction"] = default_min_friction(params)
+        kw.setdefault("min_friction", kw["default_friction"])
         return cls(keys=tuple(keys), source=source, gate_file=gate_file, **kw)
 
     def setting(self, table: str, name: str) -> str:
@@ -257,9 +273,10 @@ def _weaker(kw: dict, params) -> list[str]:
         if lo > plo or hi < phi:
             out.append(f"[minimum] mass_range = [{lo:g}, {hi:g}] kg is narrower than the default, "
                        f"the rig's payload range [{plo:g}, {phi:g}] kg")
-    if _rank(kw.get("min_friction", DEFAULT_MIN_FRICTION)) < _rank(DEFAULT_MIN_FRICTION):
+    default = default_min_friction(params)
+    if _rank(kw.get("min_friction", default)) < _rank(default):
         out.append(f"[minimum] friction = {kw['min_friction']!r} is below the default "
-                   f"{DEFAULT_MIN_FRICTION!r} (a proof that leaves out the strut's stick-slip friction)")
+                   f"{default!r} (a proof that leaves out the strut's stick-slip friction)")
     if kw.get("max_age_days", DEFAULT_MAX_AGE_DAYS) > DEFAULT_MAX_AGE_DAYS:
         out.append(f"[maximum] age_days = {kw['max_age_days']:g} is above the default "
                    f"{DEFAULT_MAX_AGE_DAYS:g}")
@@ -294,15 +311,14 @@ def _friction_refusals(unc: dict, policy: Policy) -> list[str]:
     fix = f"certify it with `--friction {_FRICTION_OPTION[need]}`"
     if need == "absstab":
         fix += " (velocity feedback only)"
-    if _rank(level) < _rank(DEFAULT_MIN_FRICTION):      # (the default gate asks for more: say how to weaken it)
+    if _rank(level) < _rank(policy.default_friction):   # (the default gate asks for more: say how to weaken it)
         where = policy.gate_file or "RIG.gate.toml next to the --rig file"
         fix += (f", or, if this rig may run on such a proof, set [minimum] friction = {level!r} with "
                 f"weaker_than_defaults = true in {where}")
     else:
         fix += f", or lower {policy.setting('minimum', 'friction')}"
     return [f"friction model {shown} ({_FRICTION_MEANING[level]}) is less than the rig requires "
-            f"(friction >= {need!r}: {policy.setting('minimum', 'friction')}): the proof does not cover what "
-            f"the strut's stick-slip friction can do to the loop; {fix}"]
+            f"(friction >= {need!r}: {policy.setting('minimum', 'friction')}): {_FRICTION_GAP[level]}; {fix}"]
 
 
 def _age_refusals(c: dict, policy: Policy, now: datetime) -> list[str]:

@@ -17,7 +17,9 @@ The uncertainty a synthesised controller file records in its ``[provenance]`` (m
 param_unc, input_unc, lfr, friction) is the default of the options not given; what was certified is
 printed. Before the analysis runs, the uncertainty is checked against the rig's gate
 (RIG.gate.toml next to --rig, or the default gate) with the gate's own code: an uncertainty the
-gate would refuse is not analysed or signed, and the message names the gate's setting.
+gate would refuse is not analysed or signed, and the message names the gate's setting. The
+friction model is part of it: the default gate requires the screening, so ``--friction off`` is
+signed only for a rig whose gate file says ``[minimum] friction = "none"``.
 
 ``--evidence RESULTS`` attaches a finished campaign of the same controller on the nonlinear rig
 (qcar campaign run, over exactly the uncertainty certified) as the certificate's nonlinear
