@@ -44,8 +44,9 @@ def test_heavy_payload_gains_are_refused_by_default_and_friction_off_is_unchange
 @pytest.mark.parametrize("gain,mass", list(FRICTION_FREE))
 def test_certify_will_not_sign_a_proof_of_them(tmp_path, capsys, gain, mass):
     """On a rig whose gate asks for this narrow payload range only, qcar certify writes the refusal
-    as evidence only: not robustly stable, no proof, and the rig's gate refuses it; with
-    --friction off the friction-free proof is signed and the gate accepts it."""
+    as evidence only: not robustly stable, no proof, and the rig's gate refuses it; --friction off
+    that gate refuses to sign (it requires the screening, the default); where the gate file also
+    takes friction-free proofs, the friction-free proof is signed and that gate accepts it."""
     from qcar import certificate
 
     rig = qcar.Params.testrig()
@@ -65,10 +66,16 @@ def test_certify_will_not_sign_a_proof_of_them(tmp_path, capsys, gain, mass):
     assert not claims["result"]["robustly_stable"] and claims["proof"] is None
     assert certificate.refusals(claims, policy)
     assert "will NOT accept" in printed
+    out.unlink()
+    assert main([*base, "--friction", "off"]) == 2
+    assert "friction model 'none'" in capsys.readouterr().err and not out.exists()
+    (tmp_path / "lab.gate.toml").write_text(f"weaker_than_defaults = true\n[minimum]\nmass_range = [{lo}, {hi}]\n"
+                                            'friction = "none"\n')
     assert main([*base, "--friction", "off"]) == 0
     off = json.loads(out.read_text())["claims"]
     assert off["uncertainty"]["friction"] == "none" and off["result"]["robustly_stable"]
-    assert not certificate.refusals(off, policy)
+    assert certificate.refusals(off, policy)                 # (the first gate's)
+    assert not certificate.refusals(off, certificate.Policy.for_rig(rig, str(rig_file)))
 
 
 @pytest.mark.parametrize("m_range", list(BOUNDARY), ids=lambda r: f"{r[0]:g}-{r[1]:g}kg")
