@@ -7,9 +7,10 @@ a regular file of bounded size, a schema violation (types, sizes, finite numbers
 by a key the rig does not trust, claims about another rig, controller, Ts or safety options, a
 controller whose design point is no trim of the rig, an uncertainty smaller than the rig's
 required minimum, a friction model below the rig's (by default: a friction-free proof), a mass
-outside the range, μ >= 1, an expired or too old certificate -- and then re-verifies the proof itself (qcar.certificate.proof.verify_proof). :func:`refusals` is the
-part that needs no file: ``qcar certify`` asks it about the claims it is about to sign, so the
-certifier and the gate cannot disagree.
+outside the range, μ >= 1, an expired or too old certificate -- and then re-verifies the proof
+itself (qcar.certificate.proof.verify_proof). :func:`refusals` is the part that needs no file:
+``qcar certify`` asks it about the claims it is about to sign, so the certifier and the gate
+cannot disagree.
 
 The gate file ``RIG.gate.toml`` next to the rig file::
 
@@ -33,9 +34,10 @@ The gate file ``RIG.gate.toml`` next to the rig file::
 claims.uncertainty.friction by :data:`FRICTION_LEVEL_OF_CLAIM`: "none" takes a friction-free proof
 (``--friction off``, or a certificate made before the entry existed), "screening" the
 strut-damping screening model (``--friction on``, what ``qcar mu`` assumes by default, hence the
-default; "none" for a rig without strut friction, ``friction.model = "none"``), "absstab" the screening and an absolute-stability test of the switching between stick
-and slip (``--friction absstab``). A refusal names the certificate's model, the required level,
-the gate file and how to get there.
+default; "none" for a rig without strut friction, ``friction.model = "none"``), "absstab" the
+screening and an absolute-stability test of the switching between stick and slip (``--friction
+absstab``). A refusal names the certificate's model, the required level, the gate file and how
+to get there.
 
 A policy that asks less than the defaults (a lower uncertainty, a narrower mass range, a friction
 model below the screening, a longer age) is refused unless the file says

@@ -2,8 +2,8 @@
 
 Certificates come from ``qcar certify --key`` (qcar.certificate): the drive is enabled only with
 one signed by a key the rig trusts, whose claims cover this run exactly (rig, controller, Ts,
-loop delay, safety options, mass, at least the rig's minimum uncertainty and friction model) and whose proof
-re-verifies. Nonlinear evidence a certificate carries (a campaign verdict of the same controller on
+loop delay, safety options, mass, at least the rig's minimum uncertainty and friction model) and
+whose proof re-verifies. Nonlinear evidence a certificate carries (a campaign verdict of the same controller on
 the nonlinear rig, qcar.certificate.evidence) must be bound to it, and a rig whose RIG.gate.toml
 says ``[require] nonlinear_evidence = true`` refuses a certificate without it. ``--no-gate`` skips the check for experiments; it is loud and recorded in
 summary.json. :func:`decide` is the single place the session asks.
