@@ -72,6 +72,8 @@ LoopOptions make_options(double Ts, double dt, const std::string& solver, double
 }
 }  // namespace
 
+void bind_lockstep(py::module_& m);  // lockstep.cpp
+
 PYBIND11_MODULE(_plant, m) {
   m.doc() = "qcar's C++ plant: nonlinear quarter-car rig, steppers, controller loop, batch";
   py::register_local_exception_translator([](std::exception_ptr p) {
@@ -285,4 +287,5 @@ PYBIND11_MODULE(_plant, m) {
       py::arg("progress"), py::arg("lanes") = 4, py::arg("isa") = "auto");
   m.def("lane_isa", []() { return std::string(lane_isa_name()); },
         "The SIMD kernel simulate_batch's lanes use on this CPU: 'avx2' or 'portable'.");
+  bind_lockstep(m);
 }

@@ -168,6 +168,10 @@ class ControllerNode:
             self._silent = 0
         self.budget.cycle()
         self._act(lateness_ms)
+        self.end_cycle()
+
+    def end_cycle(self) -> None:
+        """The cycle's last step: counted, and the heartbeat every HEARTBEAT_CYCLES."""
         self.cycles += 1
         if self.cycles % HEARTBEAT_CYCLES == 0:
             self._send(self.protocol.encode_heartbeat(NODE_CONTROLLER, 5))
@@ -276,20 +280,24 @@ class ControllerNode:
             return
         if self._sensor_ok:
             self.monitor.received()
-            u = self.runtime.update(self._reading)   # (the C++ runtime takes any sequence)
-            limit = self.force_limit
-            if not -limit <= u <= limit:             # also NaN: saturate, then quick stop
-                saturated = 0.0 if math.isnan(u) else max(-limit, min(limit, u))
-                self._command(CW_ENABLE_OPERATION, saturated)
-                self.fault("output_range", f"controller output {u!r} N outside "
-                                           f"[-{limit:g}, {limit:g}] N (sent saturated to "
-                                           f"{saturated:g} N, then quick stop)")
-                return
-        else:
-            u = SAFE_FORCE
-            if self.monitor.missing():
-                self.fault("sensor_lost", f"{self.monitor.max_lost} sensor frames lost in a row")
-                return
+            # (the C++ runtime takes any sequence)
+            self.output(self.runtime.update(self._reading), lateness_ms)
+            return
+        if self.monitor.missing():
+            self.fault("sensor_lost", f"{self.monitor.max_lost} sensor frames lost in a row")
+            return
+        self.output(SAFE_FORCE, lateness_ms)
+
+    def output(self, u: float, lateness_ms: float) -> None:
+        """Act on this cycle's output ``u`` (also where qcar.hil.fastcycle hands a tick back)."""
+        limit = self.force_limit
+        if not -limit <= u <= limit:             # also NaN: saturate, then quick stop
+            saturated = 0.0 if math.isnan(u) else max(-limit, min(limit, u))
+            self._command(CW_ENABLE_OPERATION, saturated)
+            self.fault("output_range", f"controller output {u!r} N outside "
+                                       f"[-{limit:g}, {limit:g}] N (sent saturated to "
+                                       f"{saturated:g} N, then quick stop)")
+            return
         if self.table is not None:
             status = self._status or _NO_STATUS
             self.table.add((self.ticks, self._slot, self.ticks * self.Ts) + self._reading

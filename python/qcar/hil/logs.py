@@ -339,6 +339,15 @@ class BusLog:
         except (OSError, ValueError) as exc:
             _failed(self, exc)
 
+    def write_text(self, text: str) -> None:
+        """bus.log lines formatted by the compiled lockstep cycle (qcar.hil.fastcycle), which
+        counts its frames in :attr:`frames` itself."""
+        if text:
+            try:
+                self._text_write(text)
+            except (OSError, ValueError) as exc:
+                _failed(self, exc)
+
     @_guarded
     def _write_all(self, msg: can.Message) -> None:
         error = None
@@ -418,6 +427,17 @@ class SignalTable:
             _failed(self, exc)
             return
         self.rows += 1
+
+    def add_text(self, text: str, rows: int) -> None:
+        """``rows`` rows formatted as :meth:`add` formats them (by the compiled lockstep cycle)."""
+        if not text:
+            return
+        try:
+            self._write(text)
+        except (OSError, ValueError) as exc:
+            _failed(self, exc)
+            return
+        self.rows += rows
 
     def close(self) -> None:
         if not self._file.closed:

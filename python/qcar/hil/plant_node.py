@@ -256,6 +256,10 @@ class PlantNode:
             self._tick(force)
         else:
             self._send_status(0.0)
+        self.end_cycle()
+
+    def end_cycle(self) -> None:
+        """The cycle's last step: the heartbeat every HEARTBEAT_CYCLES SYNCs."""
         if self.syncs % HEARTBEAT_CYCLES == 0:
             self.heartbeat()
 
@@ -307,13 +311,20 @@ class PlantNode:
         state = plant.state               # x(t_k): the row of tick k, as qcar.simulate records
         plant.tick(force)
         self.ticks += 1
+        self.stepped(k, force, acc, phi, vel, _state_row(state))
+
+    def stepped(self, k: int, force: float, acc: float, phi: float, vel: float,
+                row: tuple) -> None:
+        """The rest of tick ``k`` once the plant stepped: its end, the status, the table row
+        (``row``: the state columns at t_k; also where qcar.hil.fastcycle hands a tick back)."""
+        plant = self.plant
         if plant.ended:
             self.ended = "diverged"
             self.fault("diverged", f"plant: {plant.reason}")
-        f_act = state["F_act"]
+        f_act = row[4]                    # F_act
         self._send_status(f_act if math.isfinite(f_act) else 0.0)
         if self.table is not None:
-            self.table.add((k, k * self.Ts, acc, phi, vel, force) + _state_row(state)
+            self.table.add((k, k * self.Ts, acc, phi, vel, force) + row
                            + (self.drive.statusword,))
 
     def _send_status(self, force: float) -> None:

@@ -106,6 +106,12 @@ def e2e_crc(can_id: int, data: bytes | bytearray) -> int:
     return crc ^ 0xFF
 
 
+def e2e_crc_rule(can_id: int) -> tuple[int, tuple[int, ...]]:
+    """(register after the two data-ID bytes, CRC-8 table): :func:`e2e_crc` of a frame with this
+    ID is the table walked over bytes 1.. from that register, xor 0xFF (for a compiled cycle)."""
+    return _id_seed(can_id), _CRC8_TABLE
+
+
 def e2e_crc_terms(can_id: int, length: int) -> tuple[int, list[tuple[int, ...]]]:
     """(K, T) with e2e_crc(can_id, data) == K ^ T[0][data[1]] ^ ... ^ T[length-2][data[-1]].
 

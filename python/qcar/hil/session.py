@@ -39,6 +39,7 @@ from .bus import parse_bus_spec
 from .clock import DEFAULT_SPIN, LockstepClock, RealtimeClock, SyncArrivals
 from .controller_node import CONTROLLER_COLUMNS, STOP_TIMEOUT_CYCLES, ControllerNode
 from .drive import Drive
+from .fastcycle import FastCycle
 from .gate import GateDecision
 from .plant_node import NMT_STOPPED, PLANT_COLUMNS, PlantNode
 from .protocol import NODE_DRIVE, SYNC_COUNTER_MAX, Protocol
@@ -136,7 +137,8 @@ class Session:
                  ramp_rate: float | None = None, dbc=None, gate: GateDecision | None = None,
                  describe: dict | None = None, on_cycle=None, drop_sensor=None, status=None,
                  rig_path=None, rt_priority: int = 10, reference_frames: bool = False, mf4: bool = False,
-                 spin_us: float = DEFAULT_SPIN * 1e6, lock_memory: bool = True, monitor=None):
+                 spin_us: float = DEFAULT_SPIN * 1e6, lock_memory: bool = True, monitor=None,
+                 fast_cycle: bool = True):
         if node not in NODES:
             raise ValueError(f"--node {node!r}: allowed: {', '.join(NODES)}")
         if monitor is not None and node == "plant":
@@ -223,6 +225,9 @@ class Session:
         self.monitor = monitor
         if monitor is not None:
             monitor.attach(self)
+        # the steady lockstep ticks in C++ (qcar.hil.fastcycle); False: every tick in Python
+        self.fast_cycle = bool(fast_cycle)
+        self._fast = None
 
     # ------------------------------------------------------------------ set-up
 
@@ -348,6 +353,8 @@ class Session:
             self._writers.append(table)
             self.ctrl = self._make_controller_node(ctrl_bus, table)
         self.clock = self._make_clock()
+        if self.fast_cycle:
+            self._fast = FastCycle.make(self, STATUS_EVERY)
         if self.node == "plant" and self.realtime:
             self.sync_arrivals = self.plant_node.sync_timing = SyncArrivals(
                 self.Ts, self.n_ticks + _EXTRA_CYCLES, SYNC_COUNTER_MAX)
@@ -375,6 +382,10 @@ class Session:
         if self.plant_node is not None:
             self.plant_node.poll_sync(self._wait)
         self.ctrl.finish_cycle(self._wait, late_ms, self._stale)
+        self._cycle_done(slot)
+
+    def _cycle_done(self, slot: int) -> None:
+        """The end of cycle ``slot``, after the controller acted."""
         self._slot = slot
         monitor = self.monitor           # two cheap checks a cycle: its due cycle, a new drive state
         if monitor is not None and (self.ctrl.cycles >= monitor.due
@@ -395,10 +406,30 @@ class Session:
         realtime = clock.realtime
         if not ctrl.start(FIRST_SYNC_TIMEOUT if external else 0.0):
             return "fault"
+        if self._fast is not None:
+            return self._loop_fast(clock)
         for slot in clock:
             self._cycle(slot, clock.last_lateness_ns * 1e-6 if realtime else 0.0)
             if on_cycle is not None:
                 on_cycle(slot, self)
+            if ctrl.done:
+                break
+            if self.status is not None and ctrl.cycles % STATUS_EVERY == 0:
+                self.status(self.status_line())
+        return ctrl.ended or "completed"
+
+    def _loop_fast(self, clock: LockstepClock) -> str:
+        """The lockstep loop with the fast path: steady ticks in C++ (several a call), any
+        other tick in Python (no per-cycle hook: the fast path is not made with one)."""
+        ctrl, fast, slot = self.ctrl, self._fast, 0
+        while slot < clock.n_slots:
+            n = fast.run(slot, clock.n_slots)
+            if n == 0:
+                clock.executed = slot + 1
+                self._cycle(slot)
+                n = 1
+            slot += n
+            clock.executed = slot
             if ctrl.done:
                 break
             if self.status is not None and ctrl.cycles % STATUS_EVERY == 0:
@@ -603,6 +634,7 @@ class Session:
             "scheduling": self.scheduling,
             "realtime_setup": self._rt.as_dict() if self._rt is not None and self.realtime else None,
             "ticks_per_s": ticks / wall if wall > 0 else None,
+            "fast_cycle_ticks": self._fast.ticks if self._fast is not None else 0,
             "files": sorted({p.name for p in self.log_dir.iterdir()
                              if p.is_file() and not p.name.endswith(".tmp")
                              and p.name not in logs.INTERNAL_FILES}
