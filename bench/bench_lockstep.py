@@ -1,17 +1,21 @@
-"""Lockstep HIL frame path: ticks/s of the generated codecs, cantools' reference path, an older
-revision's qcar.hil and the bus-free loop, in one run.
+"""Lockstep HIL frame path: ticks/s of the fast path, the Python nodes with the generated codecs,
+cantools' reference path, an older revision's qcar.hil and the bus-free loop, in one run.
 
     .venv/bin/python bench/bench_lockstep.py [--duration 5] [--repeats 5] [--baseline REV]
 
 A round measures back to back (in a rotating order, so drift of the machine's load does not
 favour one): the bare loop (qcar.Plant + the C++ controller runtime called from Python, no bus:
 the floor of any Python node loop), a full in-process session on the ``local`` bus with all logs
-(bus.log and both signal CSVs) through the generated codecs, the same session with every frame
+(bus.log and both signal CSVs) with its steady ticks in C++ (the fast path, the default), the
+same session with every tick in the Python nodes through the generated codecs
+(``fast_cycle=False``), the same session with every frame
 packed and read by cantools itself (``reference_frames=True``), and with ``--baseline REV`` the
 same session through the ``qcar/hil`` package of git revision REV (loaded from ``git show`` into
 a temporary package; the C++ core is this tree's). Each figure is the median over the rounds;
 the machine may be shared, so the ratios of one run are the figures to compare. Every round
-checks that the sessions wrote the same bus.log and signals_plant.csv, byte for byte. Rates are
+checks that the sessions wrote the same bus.log frames (every line, its stamp in plant time:
+older revisions stamped lockstep logs from 0 rather than from the fixed epoch) and the same
+signals_plant.csv, byte for byte. Rates are
 given per wall second and per CPU second of the benchmark's thread (everything of an in-process
 session runs in it): on a loaded machine the CPU figures vary far less between rounds.
 """
@@ -24,12 +28,14 @@ import subprocess
 import sys
 import tempfile
 import time
+from decimal import Decimal
 from pathlib import Path
 
 import numpy as np
 
 import qcar
 from qcar.hil.session import Session
+from qcar.io.candump import LOCKSTEP_EPOCH
 
 ROAD = "iso8608:C"
 CONTROLLER = "velocity:-3000"
@@ -73,7 +79,7 @@ def bare_loop(p, road, n):
     return n / (time.perf_counter() - t), n / (time.thread_time() - cpu)
 
 
-def session_rate(session_class, p, road, duration, log_dir, **kw):
+def session_rate(session_class, p, road, duration, log_dir, expect_fast=False, **kw):
     """Ticks/s of a full lockstep session (setup, enable sequence, logs and summary included)."""
     session = session_class(params=p, mass=45.0, road=road, duration=duration, log_dir=log_dir,
                             bus="local",
@@ -83,16 +89,30 @@ def session_rate(session_class, p, road, duration, log_dir, **kw):
     wall, cpu = time.perf_counter() - t, time.thread_time() - cpu
     if summary["ended"] != "completed":
         sys.exit(f"{log_dir.name}: the session ended {summary['ended']!r}")
+    if expect_fast and summary["fast_cycle_ticks"] < 0.9 * summary["ticks"]:
+        sys.exit(f"{log_dir.name}: the fast path ran {summary['fast_cycle_ticks']} ticks only")
     return summary["ticks"] / wall, summary["ticks"] / cpu
 
 
+def bus_frames(path):
+    """bus.log's lines with their stamps in plant time: an older revision stamped lockstep frames
+    from 0, this one from the fixed LOCKSTEP_EPOCH (the frames and their order are the same)."""
+    lines = []
+    for line in path.read_text().splitlines():
+        stamp, rest = line.split(" ", 1)
+        t = Decimal(stamp[1:-1])
+        lines.append((t - LOCKSTEP_EPOCH if t >= LOCKSTEP_EPOCH else t, rest))
+    return lines
+
+
 def same_files(dirs):
-    """Every session of the round wrote the same bus.log and plant signals."""
-    for name in ("bus.log", "signals_plant.csv"):
-        first = (dirs[0] / name).read_bytes()
-        for d in dirs[1:]:
-            if (d / name).read_bytes() != first:
-                sys.exit(f"{d.name}/{name} differs from {dirs[0].name}/{name}")
+    """Every session of the round wrote the same bus.log frames and plant signals."""
+    first = bus_frames(dirs[0] / "bus.log"), (dirs[0] / "signals_plant.csv").read_bytes()
+    for d in dirs[1:]:
+        if bus_frames(d / "bus.log") != first[0]:
+            sys.exit(f"{d.name}/bus.log differs from {dirs[0].name}/bus.log")
+        if (d / "signals_plant.csv").read_bytes() != first[1]:
+            sys.exit(f"{d.name}/signals_plant.csv differs from {dirs[0].name}/signals_plant.csv")
 
 
 def main():
@@ -108,7 +128,10 @@ def main():
     n = int(round(args.duration / 1e-3))
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        paths = {"generated": lambda d: session_rate(Session, p, road, args.duration, d),
+        paths = {"fast": lambda d: session_rate(Session, p, road, args.duration, d,
+                                                expect_fast=True),
+                 "generated": lambda d: session_rate(Session, p, road, args.duration, d,
+                                                     fast_cycle=False),
                  "cantools": lambda d: session_rate(Session, p, road, args.duration, d,
                                                     reference_frames=True)}
         if args.baseline:
@@ -125,11 +148,13 @@ def main():
             rounds.append(rates)
             print(f"round {r + 1} (wall / CPU ticks/s): " + ", ".join(
                 f"{k} {w:.0f} / {c:.0f}" for k, (w, c) in rates.items()), flush=True)
-    labels = {"bare": "bare loop (no bus)", "generated": "HIL, generated codecs",
+    labels = {"bare": "bare loop (no bus)", "fast": "HIL, fast path (C++ steady cycle)",
+              "generated": "HIL, Python nodes, generated codecs",
               "cantools": "HIL, cantools reference path",
               "baseline": f"HIL, qcar/hil of {args.baseline}"}
-    pairs = (("generated", "bare"), ("cantools", "bare"), ("baseline", "bare"),
-             ("generated", "cantools"), ("generated", "baseline"))
+    pairs = (("fast", "bare"), ("generated", "bare"), ("cantools", "bare"), ("baseline", "bare"),
+             ("generated", "cantools"), ("generated", "baseline"), ("fast", "generated"),
+             ("fast", "baseline"))
     out = {}
     print(f"lockstep, {args.duration:g} s sessions, --bus local, all logs; medians of "
           f"{args.repeats} rounds:")
