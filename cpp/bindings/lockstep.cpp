@@ -10,6 +10,7 @@
 #include <pybind11/stl.h>
 
 #include <array>
+#include <charconv>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
@@ -115,11 +116,16 @@ Frame frame_of(const py::tuple& t, size_t n_signals) {
   return f;
 }
 
-// %.17g as Python's % formats a float (any NaN is "nan", never "-nan").
+// %.17g as Python's % formats a float (any NaN is "nan", never "-nan"). std::to_chars with a
+// precision is specified as printf's conversion (the same digits), several times faster.
 void put_g17(std::string& out, double v) {
+  if (std::isnan(v)) {
+    out.append("nan");
+    return;
+  }
   char buf[40];
-  const int n = std::isnan(v) ? std::snprintf(buf, sizeof buf, "nan") : std::snprintf(buf, sizeof buf, "%.17g", v);
-  out.append(buf, static_cast<size_t>(n));
+  const auto r = std::to_chars(buf, buf + sizeof buf, v, std::chars_format::general, 17);
+  out.append(buf, r.ptr);
 }
 
 void put_row(std::string& out, const double* v, size_t n) {
@@ -206,7 +212,10 @@ class LockstepCycle {
     s.log_n += 1;
     if (ts < s.log_first) ts = s.log_first;
     char buf[64];
-    int n = std::snprintf(buf, sizeof buf, "(%f) can0 %03X#", ts, id);
+    buf[0] = '(';
+    const auto r = std::to_chars(buf + 1, buf + sizeof buf, ts, std::chars_format::fixed, 6);  // "%f"
+    out.append(buf, r.ptr);
+    const int n = std::snprintf(buf, sizeof buf, ") can0 %03X#", id);
     out.append(buf, static_cast<size_t>(n));
     static const char hex[] = "0123456789ABCDEF";
     for (int i = 0; i < length; ++i) {
