@@ -33,6 +33,7 @@ from qcar.io.candump import LOCKSTEP_EPOCH
 
 from . import localbus
 from .drive import CW_ENABLE_OPERATION, State
+from .logs import LogWriteError
 from .plant_node import NMT_OPERATIONAL
 from .protocol import COUNTER_MOD, SYNC_COUNTER_MAX, e2e_crc_rule, new_message
 
@@ -192,7 +193,10 @@ class FastCycle:
         if done == 0 and st.stage == 0:
             self._give_back(st)         # nothing ran: the command goes to the drive as it was
             return 0
-        self._write(log_text, plant_rows, ctrl_rows, done, st.stage)
+        # A log that cannot be written ends the run (LogWriteError), once the nodes hold what C++
+        # did and the tick is whole: up to a call's ticks after the block that failed, as the
+        # Python nodes stop at the tick whose line filled the block.
+        failed = self._write(log_text, plant_rows, ctrl_rows, done, st.stage)
         self._store(st, done)
         self.ticks += done + (st.stage != 0)
         if st.stage == 1:
@@ -201,6 +205,8 @@ class FastCycle:
             self._finish_controller_half(st)
         else:
             self._give_back(st)
+        if failed is not None:
+            raise failed
         return done + (st.stage != 0)
 
     def _load(self, slot: int, command):
@@ -221,11 +227,18 @@ class FastCycle:
         st.pending_data = command if command is not None else 0
         return st
 
-    def _write(self, log_text: str, plant_rows: str, ctrl_rows: str, done: int, stage: int) -> None:
-        s = self.session
-        s._buslog.write_text(log_text)
-        s.plant_node.table.add_text(plant_rows, done + (stage == 2))
-        s.ctrl.table.add_text(ctrl_rows, done)
+    def _write(self, log_text: str, plant_rows: str, ctrl_rows: str, done: int,
+               stage: int) -> LogWriteError | None:
+        """The texts into their files, each one tried; the first LogWriteError, if any."""
+        s, failed = self.session, None
+        for write in (lambda: s._buslog.write_text(log_text),
+                      lambda: s.plant_node.table.add_text(plant_rows, done + (stage == 2)),
+                      lambda: s.ctrl.table.add_text(ctrl_rows, done)):
+            try:
+                write()
+            except LogWriteError as exc:
+                failed = failed or exc
+        return failed
 
     def _store(self, st, done: int) -> None:
         """The counters back into the Python objects (what their own methods would have left)."""
