@@ -71,24 +71,25 @@ def _frame_layout(protocol, name: str, signals: tuple[str, ...]) -> tuple:
 
 def unavailable(session) -> str | None:
     """Why this session's ticks cannot be run by the fast path at all (None: they can)."""
-    plant_node, ctrl = session.plant_node, session.ctrl
-    runtime = session.runtime
-    checks = ((session.node == "all", "one node per process"),
-              (not session.realtime, "real time"),
-              (session.spec.interface == "local", f"the {session.spec.interface} bus"),
-              (not session.protocol.reference, "cantools' reference frames"),
-              (session.bus_log_formats == ("log",), "bus.asc / bus.blf"),
-              (session.on_cycle is None and session.drop_sensor is None, "a per-cycle hook"),
-              (plant_node is not None and plant_node.law_gain is None
-               and plant_node._shadow is None, "the drive checks the certified law"),
-              (isinstance(runtime, _plant.Controller)
+    if session.node != "all":
+        return "one node per process"
+    plant_node, ctrl, runtime = session.plant_node, session.ctrl, session.runtime
+    checks = ((lambda: not session.realtime, "real time"),
+              (lambda: session.spec.interface == "local", f"the {session.spec.interface} bus"),
+              (lambda: not session.protocol.reference, "cantools' reference frames"),
+              (lambda: session.bus_log_formats == ("log",), "bus.asc / bus.blf"),
+              (lambda: session.on_cycle is None and session.drop_sensor is None,
+               "a per-cycle hook"),
+              (lambda: plant_node.law_gain is None and plant_node._shadow is None,
+               "the drive checks the certified law"),
+              (lambda: isinstance(runtime, _plant.Controller)
                and not isinstance(runtime, _plant.CallbackController), "a Python controller"),
-              (isinstance(getattr(session.plant, "_loop", None), _plant.PlantLoop), "the plant"),
-              (ctrl is not None and ctrl.table is not None and plant_node.table is not None,
-               "no signal tables"),
-              (plant_node.supervisor.budget.leak == ctrl.budget.leak, "the budgets' leaks"))
-    for ok, why in checks:
-        if not ok:
+              (lambda: isinstance(getattr(session.plant, "_loop", None), _plant.PlantLoop),
+               "the plant"),
+              (lambda: ctrl.table is not None and plant_node.table is not None, "no signal tables"),
+              (lambda: plant_node.supervisor.budget.leak == ctrl.budget.leak, "the budgets' leaks"))
+    for ok, why in checks:              # in this order: each check may rely on the ones before
+        if not ok():
             return why
     return None
 
