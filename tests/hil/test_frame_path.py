@@ -153,7 +153,8 @@ def _files(session):
     out["signals_controller.csv"] = [[x for i, x in enumerate(line.split(",")) if i != wall]
                                      for line in lines]
     summary = json.loads((d / "summary.json").read_text())
-    for key in ("started", "wall_time_s", "ticks_per_s", "timing"):
+    # fast_cycle_ticks: how many ticks the lockstep fast path ran (it does not run cantools')
+    for key in ("started", "wall_time_s", "ticks_per_s", "timing", "fast_cycle_ticks"):
         summary.pop(key)
     summary["config"].pop("log_dir", None)
     out["summary.json"] = summary
