@@ -113,6 +113,7 @@ class FastCycle:
         self._sensor_id, self._sensor_length = protocol.sensors.frame_id, protocol.sensors.length
         self._statusword = None
         self.ticks = 0                  # ticks the C++ cycle ran (whole or half)
+        self.reached = 0                # the clock slot after the last tick it began
 
     @classmethod
     def make(cls, session, status_every: int) -> "FastCycle | None":
@@ -197,6 +198,7 @@ class FastCycle:
         # A log that cannot be written ends the run (LogWriteError), once the nodes hold what C++
         # did and the tick is whole: up to a call's ticks after the block that failed, as the
         # Python nodes stop at the tick whose line filled the block.
+        self.reached = slot + done + (st.stage != 0)
         failed = self._write(log_text, plant_rows, ctrl_rows, done, st.stage)
         self._store(st, done)
         self.ticks += done + (st.stage != 0)

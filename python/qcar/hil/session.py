@@ -423,7 +423,10 @@ class Session:
         other tick in Python (no per-cycle hook: the fast path is not made with one)."""
         ctrl, fast, slot = self.ctrl, self._fast, 0
         while slot < clock.n_slots:
-            n = fast.run(slot, clock.n_slots)
+            try:
+                n = fast.run(slot, clock.n_slots)
+            finally:                      # also a tick it handed to Python that raised
+                clock.executed = max(clock.executed, fast.reached)
             if n == 0:
                 clock.executed = slot + 1
                 self._cycle(slot)
