@@ -111,7 +111,6 @@ class FastCycle:
         self._state = _plant.LockstepState()
         self._command_id, self._command_length = protocol.command.frame_id, protocol.command.length
         self._sensor_id, self._sensor_length = protocol.sensors.frame_id, protocol.sensors.length
-        self._statusword = None
         self.ticks = 0                  # ticks the C++ cycle ran (whole or half)
         self.reached = 0                # the clock slot after the last tick it began
 
@@ -161,7 +160,7 @@ class FastCycle:
         pn, ct = self.session.plant_node, self.session.ctrl
         channel = pn.bus.channel_id
         if (len(localbus._channels.get(channel, ())) != 2 or pn.bus._filters is not None
-                or not ct.bus._queue.empty()):
+                or ct.bus._filters is not None or not ct.bus._queue.empty()):
             return False, None          # another listener, or frames for the controller
         rx = pn.bus._queue
         frames = []
