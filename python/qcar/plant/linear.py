@@ -61,6 +61,7 @@ OUTPUTS = {
     "z_C_dot": "chassis velocity [m/s]",
     "z_C": "chassis height deviation from the trim [m]",
     "deflection": "strut compression l_S0 - l_S [m] (positive: the strut shortens)",
+    "strut_velocity": "strut extension rate l_S_dot = l_S' phi_dot [m/s] (the friction's slip speed)",
     "tyre_load": "dynamic tyre load F_R - F_R0 [N] (positive: more load)",
 }
 DEFAULT_OUTPUTS = ("z_C_ddot", "phi")  # eq. (14)
@@ -178,6 +179,7 @@ def jacobian(p: Params, m_C: float, *, c_C0: float | None = None, d_C0: float | 
         "z_C_dot": (eye[1], zero4, zero4, zero3),
         "z_C": (eye[0], zero4, zero4, zero3),
         "deflection": (-l1 * eye[2], zero4, zero4, zero3),
+        "strut_velocity": (l1 * eye[3], zero4, zero4, zero3),
         "tyre_load": (gFR[:4], zero4, zero4, gFR[4:]),
     }
     return Jacobian(float(m_C), c, d, A0, Ac, Ad, B, rows)
