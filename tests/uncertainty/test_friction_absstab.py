@@ -109,10 +109,22 @@ def test_the_gridded_test_stops_at_the_first_failing_mass(rig):
     assert got.masses == (105.0, 105.5, 106.0) and got.summary()["gridded_at_kg"] == [105.0, 105.5, 106.0]
 
 
+def test_verification_of_a_gridded_certificate_still_runs_the_gridded_test(rig):
+    """A certificate whose claims name the gridded test (zames-falb-gridded) is verified by that
+    test: beyond the added-damping bound it fails at the first mass it tries."""
+    from qcar import uncertainty as U
+    from qcar.plant.controllers import VelocityFeedback
+
+    R = 1.02 * added_damping_limit(rig, 105.0, tol=50.0)
+    spec = U.UncertaintySpec(m_range=(105.0, 106.0), friction=True, friction_test="zames-falb")
+    got = U.friction_problems(rig, spec, VelocityFeedback(R))
+    assert got and "fails at m_C = 105 kg" in got[0]
+
+
 @pytest.mark.slow
 def test_mu_and_certify_with_the_test(rig, tmp_path, capsys):
-    """--friction absstab: a gain well inside passes the screening and the LMIs at three masses;
-    the certificate names the test and its verification solves the LMIs again."""
+    """--friction absstab: a gain well inside passes the screening and the friction test covered
+    over the range; the certificate names the test and its verification runs it again."""
     import json
 
     from qcar import certificate
@@ -121,13 +133,13 @@ def test_mu_and_certify_with_the_test(rig, tmp_path, capsys):
     assert main(["mu", "--gain", "-6000", "--mass", "104.5:105.5", "--friction", "absstab", "--json"]) == 0
     [got] = json.loads(capsys.readouterr().out)
     ft = got["friction_test"]
-    assert got["robustly_stable"] and ft["stable"] and ft["gridded_at_kg"] == [104.5, 105.0, 105.5]
-    assert "gridded" in ft["proves"] and ft["seconds"] > 0
+    assert got["robustly_stable"] and ft["stable"] and ft["covered_kg"] == [104.5, 105.5]
+    assert ft["fdi_level"] < 1 and ft["stability_margin"] > 1 and ft["seconds"] > 0
     assert main(["keygen", "--out", str(tmp_path / "lab")]) == 0
     out = tmp_path / "cert.json"
     assert main(["certify", "--controller", "velocity:-6000", "--mass", "104.5:105.5", "--friction", "absstab",
                  "--key", str(tmp_path / "lab.key"), "--out", str(out)]) == 0
     claims = json.loads(out.read_text())["claims"]
-    assert claims["uncertainty"]["friction"].endswith("+zames-falb-gridded") and claims["result"]["robustly_stable"]
+    assert claims["uncertainty"]["friction"].endswith("+zames-falb-covered") and claims["result"]["robustly_stable"]
     certificate.proof._VERIFIED.clear()
     assert certificate.verify_proof(claims, rig)["mu_upper"] < 1

@@ -275,7 +275,16 @@ def _print(o) -> None:
     ft = o.get("friction_test")
     if ft is not None and "not_run" in ft:
         print(f"  friction test (absolute stability): not run ({ft['not_run']})")
+    elif ft is not None and "covered_kg" in ft:
+        lo, hi = ft["covered_kg"]
+        print(f"  friction test: {ft['test']}: {'passed' if ft['stable'] else 'FAILED'} ({lo:g}:{hi:g} kg, "
+              f"worst |S| {_num(ft['fdi_level'])}, loop's robust-stability margin {_num(ft['stability_margin'])}"
+              f"{'; ' + ft['reason'] if ft['reason'] else ''}; {ft['proves']}; {ft['seconds']:.1f} s)")
     elif ft is not None:
         masses = ", ".join(f"{m['m_C']:g} kg {'passed' if m['stable'] else 'FAILED'}" for m in ft["masses"])
         print(f"  friction test: {ft['test']}: {'passed' if ft['stable'] else 'FAILED'} ({masses}; "
               f"{ft['proves']}; {ft['seconds']:.1f} s)")
+
+
+def _num(v) -> str:
+    return "n/a" if v is None or v != v else f"{v:.4g}"

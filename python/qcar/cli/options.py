@@ -164,7 +164,7 @@ def uncertainty_spec(args, p, m_range: tuple | None = None, with_lfr: bool = Tru
     friction = choice != "off"
     if friction and p.friction.model == "none":
         raise UsageError(f"--friction {choice}: the rig {p.source} has friction.model = 'none'; use --friction off")
-    test = "zames-falb" if choice == "absstab" else "none"
+    test = "zames-falb-covered" if choice == "absstab" else "none"
     spec = UncertaintySpec(m_range=m_range, eta_c=args.param_unc, eta_d=args.param_unc,
                            input_unc=args.input_unc, friction=friction, friction_test=test, **kw)
     try:

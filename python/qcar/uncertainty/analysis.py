@@ -50,7 +50,7 @@ class MuAnalysis:
     locked: object = None           # the friction screening's locked-strut mode (LockedMode), or None
     friction_d_max: float | None = None   # the screening's largest added damping [N s/m]
     friction_rho: float | None = None     # its map's rho: mu >= rho for every gain (the map's end)
-    friction_test: object = None    # the absolute-stability test (friction_absstab.GriddedTest), when run
+    friction_test: object = None    # the absolute-stability test (GriddedTest or friction_cover.CoveredTest), when run
 
     @property
     def lfr_size(self) -> int:
@@ -159,6 +159,11 @@ def check_friction_test(spec: UncertaintySpec, ctrl=None) -> None:
 
 
 def _friction_test(p, spec, gain, progress):
+    """The spec's friction test of the gain: proved over the range, or gridded at its masses."""
+    if spec.friction_test == "zames-falb-covered":
+        from .friction_cover import covered_test
+
+        return covered_test(p, spec, float(gain), progress=progress)
     from .friction_absstab import gridded_test
 
     return gridded_test(p, spec.m_range, float(gain), progress=progress)
@@ -179,9 +184,12 @@ def friction_problems(p: Params, spec: UncertaintySpec, ctrl) -> list[str]:
         except ParamsError as exc:
             return [str(exc)]
         test = _friction_test(p, spec, ctrl.R, None)
-        if not test.stable:
+        if not test.stable and hasattr(test, "verdicts"):
             bad = next(v for v in test.verdicts if not v.stable)
             return [f"the friction's absolute-stability test fails at m_C = {bad.m_C:g} kg ({bad.result.reason})"]
+        if not test.stable:
+            return [f"the friction's absolute-stability test over {spec.m_range[0]:g}:{spec.m_range[1]:g} kg "
+                    f"fails ({test.reason})"]
     return []
 
 

@@ -116,15 +116,17 @@ class CoveredTest:
                     and self.stability_margin > 1)
 
     def summary(self) -> dict:
+        from qcar.io.jsonvalues import finite_or_none as fin
+
         M = self.multiplier
         return {"test": f"zames-falb FIR order {TEST_ORDER}, slope F_coul/eps, step Ts/{STEPS}, "
                         "multiplier fixed at the middle mass, covered over the range",
                 "stable": self.stable, "covered_kg": [float(m) for m in self.m_range],
                 "multiplier": None if M is None else {"causal": [float(c) for c in M.causal],
                                                       "anticausal": [float(a) for a in M.anticausal]},
-                "nominal_lmi_margin": float(self.nominal_margin),
-                "fdi_level": None if self.fdi is None else float(self.fdi.level),
-                "stability_margin": float(self.stability_margin),
+                "nominal_lmi_margin": fin(self.nominal_margin),
+                "fdi_level": None if self.fdi is None else fin(self.fdi.level),
+                "stability_margin": fin(self.stability_margin),
                 "seconds": round(self.seconds, 2), "reason": self.reason,
                 "proves": "every mass of the range, the strut band and the input uncertainty (the LFR's model)"}
 

@@ -25,10 +25,11 @@ FRD = "Delta_f"    # the friction screening's describing-function error (a dynam
 # claims.uncertainty.friction: the friction model by name (a certificate without the entry: "none")
 FRICTION_CLAIMS = {False: "none", True: "strut-damping-df-disc"}
 # the friction tests besides the screening: none, or the absolute-stability test of the Coulomb part
-# (qcar.uncertainty.friction_absstab: FIR Zames-Falb multipliers, gridded in mass); in the claims
-# the test's name follows the model's after a "+"
-FRICTION_TESTS = ("none", "zames-falb")
-_TEST_CLAIMS = {"zames-falb": "zames-falb-gridded"}
+# with FIR Zames-Falb multipliers, gridded at masses of the range (qcar.uncertainty.friction_absstab)
+# or proved over the whole range with the strut band and the input uncertainty
+# (qcar.uncertainty.friction_cover); in the claims the test's name follows the model's after a "+"
+FRICTION_TESTS = ("none", "zames-falb", "zames-falb-covered")
+_TEST_CLAIMS = {"zames-falb": "zames-falb-gridded", "zames-falb-covered": "zames-falb-covered"}
 LFR_KINDS = ("paper", "reduced")
 FIT_POINTS = 5                     # the paper LFR's trim points (eq. 19)
 MAX_ORDER = (FIT_POINTS - 1) // 2  # a rational fit of order n has 2 n + 1 coefficients
@@ -61,9 +62,10 @@ class UncertaintySpec:
         damping in [0, D_max] as the real atom delta_f, and the locked strut as its own mode);
         False: the friction-free model of the seed paper. The library's default is the paper's
         model; the command line's mu and certify default to the screening model.
-    friction_test: "none" or "zames-falb": with the screening, also the absolute-stability test
-        of the strut's Coulomb friction (velocity feedback only; qcar.uncertainty.friction_absstab)
-        at FRICTION_TEST_MASSES masses of the range."""
+    friction_test: "none", "zames-falb" or "zames-falb-covered": with the screening, also the
+        absolute-stability test of the strut's Coulomb friction (velocity feedback only), gridded
+        at TEST_MASSES masses of the range (qcar.uncertainty.friction_absstab) or proved over the
+        whole range with the strut band and the input uncertainty (qcar.uncertainty.friction_cover)."""
 
     m_range: tuple = (45.0, 125.0)
     eta_c: float = 0.0
@@ -140,7 +142,7 @@ class UncertaintySpec:
 
     def friction_name(self) -> str:
         """The friction model and test by name (claims.uncertainty.friction): FRICTION_CLAIMS's,
-        with "+zames-falb-gridded" when the absolute-stability test is on."""
+        with "+zames-falb-gridded" or "+zames-falb-covered" when the absolute-stability test is on."""
         base = FRICTION_CLAIMS[self.friction]
         return base if self.friction_test == "none" else f"{base}+{_TEST_CLAIMS[self.friction_test]}"
 
