@@ -185,7 +185,8 @@ def add_mu_analysis(parser, freqs: int = 220) -> None:
                         help="the strut friction's model: screening (= on, the default): an added strut damping "
                              "0..D_max N s/m with the describing function's error disc, and the locked strut; "
                              "absstab: the screening and the absolute-stability test of the Coulomb friction "
-                             "(FIR Zames-Falb LMIs at 3 masses of the range; velocity feedback only; minutes); "
+                             "(a FIR Zames-Falb multiplier by LMI at the middle mass, its frequency condition proved over the "
+                             "whole range, strut band and input uncertainty; velocity feedback only; minutes); "
                              "off: the seed paper's friction-free model")
     parser.add_argument("--freqs", type=int, default=freqs, metavar="N",
                         help=f"log-spaced frequencies 1..3000 rad/s (refined around peaks; {freqs})")
