@@ -83,6 +83,9 @@ def test_outputs_by_name_and_eq14_default():
     assert H.C[4, 2] == pytest.approx(-lS1)                      # deflection = -l_S' phi
     assert H.C[5, 0] == pytest.approx(-p.tyre.c_W)               # dynamic tyre load
     assert H.D[5, 0] == pytest.approx(p.tyre.c_W)
+    # the strut's extension rate is minus the deflection's derivative: -C_deflection (A x + B u)
+    assert np.allclose(H.C[6], -H.C[4] @ H.A, rtol=1e-12) and np.allclose(H.D[6], -H.C[4] @ H.B, atol=1e-15)
+    assert H.C[6, 3] == pytest.approx(lS1)
     with pytest.raises(ParamsError, match="allowed names"):
         linearize(p, 45.0, outputs=["bogus"])
 

@@ -137,8 +137,13 @@ def test_mu_and_certify_with_the_test(rig, tmp_path, capsys):
     assert ft["fdi_level"] < 1 and ft["stability_margin"] > 1 and ft["seconds"] > 0
     assert main(["keygen", "--out", str(tmp_path / "lab")]) == 0
     out = tmp_path / "cert.json"
+    # the default gate asks for the whole payload range: a rig whose gate accepts this sub-range
+    rig_file = tmp_path / "lab.toml"
+    rig.save(rig_file)
+    (tmp_path / "lab.gate.toml").write_text(f'trusted_keys = ["{tmp_path / "lab.pub"}"]\n'
+                                            'weaker_than_defaults = true\n[minimum]\nmass_range = [104.5, 105.5]\n')
     assert main(["certify", "--controller", "velocity:-6000", "--mass", "104.5:105.5", "--friction", "absstab",
-                 "--key", str(tmp_path / "lab.key"), "--out", str(out)]) == 0
+                 "--rig", str(rig_file), "--key", str(tmp_path / "lab.key"), "--out", str(out)]) == 0
     claims = json.loads(out.read_text())["claims"]
     assert claims["uncertainty"]["friction"].endswith("+zames-falb-covered") and claims["result"]["robustly_stable"]
     certificate.proof._VERIFIED.clear()

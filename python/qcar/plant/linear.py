@@ -61,8 +61,8 @@ OUTPUTS = {
     "z_C_dot": "chassis velocity [m/s]",
     "z_C": "chassis height deviation from the trim [m]",
     "deflection": "strut compression l_S0 - l_S [m] (positive: the strut shortens)",
-    "strut_velocity": "strut extension rate l_S_dot = l_S' phi_dot [m/s] (the friction's slip speed)",
     "tyre_load": "dynamic tyre load F_R - F_R0 [N] (positive: more load)",
+    "strut_velocity": "strut extension rate l_S_dot = l_S' phi_dot [m/s] (the friction's slip speed)",
 }
 DEFAULT_OUTPUTS = ("z_C_ddot", "phi")  # eq. (14)
 
