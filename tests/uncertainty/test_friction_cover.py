@@ -64,6 +64,9 @@ def test_a_gain_an_end_of_the_range_fails_is_refused_by_the_cover(rig):
     # over a narrow range around the middle the same gain is covered, and its proofs re-check
     narrow = covered_test(rig, spec.replace(m_range=(54.5, 55.5)), R, criterion="circle")
     assert narrow.stable
+    got = narrow.summary()
+    assert got["covered_kg"] == [54.5, 55.5] and got["fdi_level"] < 1 and got["stability_margin"] > 1
+    assert "no strut band" in got["proves"] and "no input uncertainty" in got["proves"]
     s = spec.replace(m_range=(54.5, 55.5))
     assert check_covered(rig, s, R, narrow.multiplier, narrow.fdi.coverage, narrow.stability) == []
     # ... but not for another gain, another range, or a tampered level

@@ -109,6 +109,7 @@ class CoveredTest:
     seconds: float
     reason: str = ""
     stability: object = field(repr=False, default=None)
+    covers: str = ""                 # what the set holds besides the masses (strut band, input uncertainty)
 
     @property
     def stable(self) -> bool:
@@ -128,7 +129,7 @@ class CoveredTest:
                 "fdi_level": None if self.fdi is None else fin(self.fdi.level),
                 "stability_margin": fin(self.stability_margin),
                 "seconds": round(self.seconds, 2), "reason": self.reason,
-                "proves": "every mass of the range, the strut band and the input uncertainty (the LFR's model)"}
+                "proves": f"every mass of the range{self.covers} (the LFR's model)"}
 
 
 def _stability_margin(G, h: float):
@@ -148,13 +149,17 @@ def covered_test(p: Params, spec: UncertaintySpec, R: float, order: int = TEST_O
     lo, hi = (float(m) for m in spec.m_range)
     say = progress or (lambda text: None)
     margin = math.nan
+    covers = (f", strut band +-{100 * spec.eta_c:g} % / +-{100 * spec.eta_d:g} % (spring / damper)"
+              if spec.eta_c or spec.eta_d else ", no strut band")
+    covers += f", input uncertainty {spec.input_unc:g}" if spec.input_unc else ", no input uncertainty"
     if multiplier is None:
         v = friction_test(p, 0.5 * (lo + hi), float(R), criterion, order=order)
         say(f"friction test: multiplier at m_C = {0.5 * (lo + hi):g} kg {'found' if v.stable else 'NOT found'} "
             f"in {time.perf_counter() - t0:.1f} s")
         if not v.stable:
             return CoveredTest(float(R), (lo, hi), k, None, float(v.result.margin), None, math.nan,
-                               time.perf_counter() - t0, f"no multiplier at the middle mass ({v.result.reason})")
+                               time.perf_counter() - t0, f"no multiplier at the middle mass ({v.result.reason})",
+                               covers=covers)
         multiplier, margin = v.result.multiplier, float(v.result.margin)
     G = uncertain_friction_loop(p, spec, float(R), Ts)
     t = time.perf_counter()
@@ -162,13 +167,13 @@ def covered_test(p: Params, spec: UncertaintySpec, R: float, order: int = TEST_O
     say(f"friction test: robust stability of the uncertain loop, margin {sm:.4g}, in {time.perf_counter() - t:.1f} s")
     if not sm > 1:
         return CoveredTest(float(R), (lo, hi), k, multiplier, margin, None, sm, time.perf_counter() - t0,
-                           "the uncertain friction loop is not proved robustly stable", st)
+                           "the uncertain friction loop is not proved robustly stable", st, covers)
     t = time.perf_counter()
     fdi = robust_fdi(G, multiplier, k)
     say(f"friction test: frequency condition over the range {'proved' if fdi.proved else 'NOT proved'} "
         f"(level {fdi.level:.4g}) in {time.perf_counter() - t:.1f} s")
     return CoveredTest(float(R), (lo, hi), k, multiplier, margin, fdi, sm, time.perf_counter() - t0,
-                       fdi.reason, st)
+                       fdi.reason, st, covers)
 
 
 def check_covered(p: Params, spec: UncertaintySpec, R: float, multiplier: Multiplier, fdi_coverage,
