@@ -88,6 +88,8 @@ class RobustFDI:
     proved: bool
     level: float                 # g: sup over w and delta of |S| is at most g
     sweep_peak: float            # the grid's skew-mu upper peak (before the cover)
+    sweep_lower: float = float("nan")   # the grid's skew-mu lower peak: some uncertainty value has
+    #                                     |S| at least this (>= 1: the condition fails there)
     coverage: object = field(repr=False, default=None)
     reason: str = ""
     seconds: float = 0.0
@@ -114,17 +116,18 @@ def robust_fdi(G, multiplier: Multiplier, slope: float, *, budget: int = DEFAULT
     A, B, C, D, blk, fixed = _blk_aug(S)
     resp = lambda w: freq_resp(A, B, C, D, w, 0)
     sw = mu_sweep(resp, blk, NU_GRID, refine_rounds=4, progress=progress, solver=skew_solver(fixed, rtol))
-    peak = float(sw.peak_upper)
+    peak, low = float(sw.peak_upper), float(sw.peak_lower)
     if not peak < 1:
-        return RobustFDI(False, peak, peak, None, f"the grid's worst |S| bound is {peak:.6g} >= 1: the frequency "
-                         "condition fails or is not provable for some uncertainty value", time.perf_counter() - t0)
+        why = ("fails for some uncertainty value" if low >= 1 else "is not provable on the grid")
+        return RobustFDI(False, peak, peak, low, None, f"the grid's worst |S| bound is {peak:.6g} >= 1 (lower bound "
+                         f"{low:.6g}): the frequency condition {why}", time.perf_counter() - t0)
     try:
         g, cov = cover_skew(A, B, C, D, blk, fixed, peak, 0, sw.omega, sw.upper, budget)
     except CoverageBudgetError as err:
-        return RobustFDI(False, float("inf"), peak, None, f"the whole-circle cover did not close within its budget "
-                         f"({err.work.points} mussv evaluations)", time.perf_counter() - t0)
+        return RobustFDI(False, float("inf"), peak, low, None, f"the whole-circle cover did not close within its "
+                         f"budget ({err.work.points} mussv evaluations)", time.perf_counter() - t0)
     ok = bool(g < 1)
-    return RobustFDI(ok, float(g), peak, cov, "" if ok else f"the proved level {g:.6g} is not below 1",
+    return RobustFDI(ok, float(g), peak, low, cov, "" if ok else f"the proved level {g:.6g} is not below 1",
                      time.perf_counter() - t0)
 
 

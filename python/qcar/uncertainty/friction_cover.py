@@ -127,6 +127,7 @@ class CoveredTest:
                                                       "anticausal": [float(a) for a in M.anticausal]},
                 "nominal_lmi_margin": fin(self.nominal_margin),
                 "fdi_level": None if self.fdi is None else fin(self.fdi.level),
+                "fdi_lower": None if self.fdi is None else fin(self.fdi.sweep_lower),
                 "stability_margin": fin(self.stability_margin),
                 "seconds": round(self.seconds, 2), "reason": self.reason,
                 "proves": f"every mass of the range{self.covers} (the LFR's model)"}
