@@ -23,11 +23,11 @@ import numpy as np
 
 from qcar.plant.linear import delayed_lag2
 from qcar.plant.params import Params, ParamsError
-from qcar.robust import as_uncertain, lft, robstab, tf, ultidyn
+from qcar.robust import as_uncertain, hstack, lft, robstab, tf, ultidyn, vstack
 from qcar.robust.absstab import Multiplier
 from qcar.robust.absstab_robust import RobustFDI, check_fdi, robust_fdi
 
-from .friction_absstab import STEPS, TEST_ORDER, _check_friction, _split_delay, coulomb_slope, friction_test
+from .friction_absstab import STEPS, TEST_ORDER, _check_friction, _shift, _split_delay, coulomb_slope, friction_test
 from .lfr import PlantLFR, plant_lfr
 from .loops import input_weight_tf, zoh
 from .spec import DACT, UncertaintySpec
@@ -71,8 +71,6 @@ def uncertain_friction_loop(p: Params, spec: UncertaintySpec, R: float, Ts: floa
     if spec.input_unc > 0:
         act = act * (1 + tf(*input_weight_tf(spec.input_unc)) * ultidyn(DACT, (1, 1)))
     sens = _lag(s.T, s.d, 0.0, pade_order)
-    from qcar.robust import hstack, vstack
-
     # [f, u] -> strut force f + act u -> plant -> [l_S_dot, sensor lag on z_C_dot]
     force = hstack([as_uncertain(np.eye(1)), act])
     out = vstack([as_uncertain(np.array([[0.0, 1.0]])), sens * as_uncertain(np.array([[1.0, 0.0]]))])
@@ -80,17 +78,6 @@ def uncertain_friction_loop(p: Params, spec: UncertaintySpec, R: float, Ts: floa
     # u_k = R y_{k-n}: the sensor, actuator and digital-loop delays as n shifts of h
     K = _shift(max(n, 1), float(R), h)
     return lft(zoh(cont, h), K)
-
-
-def _shift(n: int, gain: float, dt: float):
-    import control as ct
-
-    A = np.eye(n, k=-1)
-    B = np.zeros((n, 1))
-    B[0, 0] = 1.0
-    C = np.zeros((1, n))
-    C[0, -1] = gain
-    return ct.ss(A, B, C, [[0.0]], dt)
 
 
 @dataclass
