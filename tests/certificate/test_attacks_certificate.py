@@ -285,7 +285,9 @@ def test_every_friction_model_a_certificate_can_name_has_a_level():
     for name, level in policy.FRICTION_LEVEL_OF_CLAIM.items():
         spec = UncertaintySpec.from_claims({"mass_range": [45.0, 125.0], "param_unc": 0.0, "input_unc": 0.05,
                                             "lfr": "reduced", "order": 2, "friction": name})
-        assert level == ("none" if not spec.friction else "screening" if spec.friction_test == "none" else "absstab")
+        # only a test proved over the whole set is more than the screening
+        assert level == ("none" if not spec.friction else
+                         "absstab" if spec.friction_test == "zames-falb-covered" else "screening")
     assert policy.friction_level("strut-damping-df-disc+some-new-test") == "screening"
     assert policy.friction_level("something-else") == "none"
     assert policy.FRICTION_LEVELS == ("none", "screening", "absstab")

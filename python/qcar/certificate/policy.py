@@ -35,8 +35,9 @@ claims.uncertainty.friction by :data:`FRICTION_LEVEL_OF_CLAIM`: "none" takes a f
 (``--friction off``, or a certificate made before the entry existed), "screening" the
 strut-damping screening model (``--friction on``, what ``qcar mu`` assumes by default, hence the
 default; "none" for a rig without strut friction, ``friction.model = "none"``), "absstab" the
-screening and an absolute-stability test of the switching between stick and slip (``--friction
-absstab``). A refusal names the certificate's model, the required level, the gate file and how
+screening and an absolute-stability test of the switching between stick and slip proved over the
+certified set (``--friction absstab``; a test gridded at three masses, as older certificates name
+it, counts as the screening). A refusal names the certificate's model, the required level, the gate file and how
 to get there.
 
 A policy that asks less than the defaults (a lower uncertainty, a narrower mass range, a friction
@@ -95,7 +96,9 @@ DEFAULT_MIN_FRICTION = "screening"    # what qcar mu and qcar certify assume by 
 FRICTION_LEVEL_OF_CLAIM = {
     FRICTION_CLAIMS[False]: "none",
     FRICTION_CLAIMS[True]: "screening",
-    f"{FRICTION_CLAIMS[True]}+zames-falb-gridded": "absstab",
+    # the test at three masses only proves nothing between them: no more than the screening
+    f"{FRICTION_CLAIMS[True]}+zames-falb-gridded": "screening",
+    f"{FRICTION_CLAIMS[True]}+zames-falb-covered": "absstab",
 }
 # how to get a certificate of each level
 _FRICTION_OPTION = {"none": "off", "screening": "on", "absstab": "absstab"}

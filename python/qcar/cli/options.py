@@ -164,7 +164,7 @@ def uncertainty_spec(args, p, m_range: tuple | None = None, with_lfr: bool = Tru
     friction = choice != "off"
     if friction and p.friction.model == "none":
         raise UsageError(f"--friction {choice}: the rig {p.source} has friction.model = 'none'; use --friction off")
-    test = "zames-falb" if choice == "absstab" else "none"
+    test = "zames-falb-covered" if choice == "absstab" else "none"
     spec = UncertaintySpec(m_range=m_range, eta_c=args.param_unc, eta_d=args.param_unc,
                            input_unc=args.input_unc, friction=friction, friction_test=test, **kw)
     try:
@@ -185,7 +185,8 @@ def add_mu_analysis(parser, freqs: int = 220) -> None:
                         help="the strut friction's model: screening (= on, the default): an added strut damping "
                              "0..D_max N s/m with the describing function's error disc, and the locked strut; "
                              "absstab: the screening and the absolute-stability test of the Coulomb friction "
-                             "(FIR Zames-Falb LMIs at 3 masses of the range; velocity feedback only; minutes); "
+                             "(a FIR Zames-Falb multiplier by LMI at the middle mass, its frequency condition proved over the "
+                             "whole range, strut band and input uncertainty; velocity feedback only; minutes); "
                              "off: the seed paper's friction-free model")
     parser.add_argument("--freqs", type=int, default=freqs, metavar="N",
                         help=f"log-spaced frequencies 1..3000 rad/s (refined around peaks; {freqs})")
