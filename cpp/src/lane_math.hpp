@@ -96,8 +96,11 @@ void sincos_core(V x, V& s, V& c) {
   const V k = biased - kRoundMagic;
   const V r = (x - k * kPio2Hi) - k * kPio2Lo;  // x - k pi/2, |r| <= pi/4 (+ rounding)
   const V z = r * r;
-  const V ps = r + (z * r) * (kS1 + z * (kS2 + z * (kS3 + z * (kS4 + z * (kS5 + z * kS6)))));
-  const V pr = z * (kC1 + z * (kC2 + z * (kC3 + z * (kC4 + z * (kC5 + z * kC6)))));
+  // The polynomials in z by Estrin's scheme, pairs of terms combined with z^2: the same terms as
+  // Horner's rule with a third of its chain of dependent operations.
+  const V z2 = z * z;
+  const V ps = r + (z * r) * ((kS1 + z * kS2) + z2 * ((kS3 + z * kS4) + z2 * (kS5 + z * kS6)));
+  const V pr = z * ((kC1 + z * kC2) + z2 * ((kC3 + z * kC4) + z2 * (kC5 + z * kC6)));
   const V hz = z * 0.5;
   const V w = 1.0 - hz;
   const V pc = w + (((1.0 - w) - hz) + z * pr);  // 1 - z/2 with its rounding error recovered
@@ -116,12 +119,16 @@ V exp_core(V x) {
   const V hi = xc - k * kLn2Hi;  // exact
   const V lo = k * kLn2Lo;
   const V r = hi - lo;           // |r| <= ln2 / 2 (+ rounding)
-  // Taylor to r^13: the remainder is below 5e-18 relative on |r| <= 0.35
+  // Taylor to r^13: the remainder is below 5e-18 relative on |r| <= 0.35. 1 + r + r^2 q(r), q by
+  // Estrin's scheme (pairs of terms, combined with r^2 and r^4): a chain of 11 dependent operations
+  // instead of Horner's 26, and the exp sits on the chain from one RK4 stage to the next.
   constexpr double c2 = 1.0 / 2, c3 = 1.0 / 6, c4 = 1.0 / 24, c5 = 1.0 / 120, c6 = 1.0 / 720, c7 = 1.0 / 5040,
                    c8 = 1.0 / 40320, c9 = 1.0 / 362880, c10 = 1.0 / 3628800, c11 = 1.0 / 39916800,
                    c12 = 1.0 / 479001600, c13 = 1.0 / 6227020800;
-  const V p =
-      1.0 + r * (1.0 + r * (c2 + r * (c3 + r * (c4 + r * (c5 + r * (c6 + r * (c7 + r * (c8 + r * (c9 + r * (c10 + r * (c11 + r * (c12 + r * c13))))))))))));
+  const V r2 = r * r, r4 = r2 * r2;
+  const V q = ((c2 + r * c3) + r2 * (c4 + r * c5)) +
+              r4 * (((c6 + r * c7) + r2 * (c8 + r * c9)) + r4 * ((c10 + r * c11) + r2 * (c12 + r * c13)));
+  const V p = 1.0 + (r + r2 * q);
   return select(x < kExpMin, V(0.0), p * pow2_of(biased));
 }
 
@@ -154,6 +161,39 @@ void qsincos(V x, V& s, V& c) {
     set_lane(c, i, ci);
   }
 }
+// sin and cos of a + d from s0 = sin a, c0 = cos a and a small d, by the angle-addition formula with
+// sin d and cos d - 1 as their Taylor polynomials to d^5 and d^6. On |d| <= kNearMax their remainders
+// are below d^7/5040 < 3.5e-19 and d^8/40320 < 3.4e-22 (under 2^-61), so the result's error is s0's
+// or c0's own (1.5 ulp), half an ulp for the last sum, and a few ulps of the correction term (at
+// most 2^-7 in size): within 2.5e-16 of the exact value (test_lanes, over every angle of [-4, 4]).
+constexpr double kNearMax = 0.0078125;  // 2^-7 rad: |phi'| up to 78 rad/s over a 0.1 ms step
+template <class V>
+void sincos_add(const V& s0, const V& c0, const V& d, V& s, V& c) {
+  const V d2 = d * d;
+  const V sd = d + (d * d2) * (-1.0 / 6.0 + d2 * (1.0 / 120.0));
+  const V cm = d2 * (-0.5 + d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0)));
+  s = s0 + (s0 * cm + c0 * sd);
+  c = c0 + (c0 * cm - s0 * sd);
+}
+
+// sin and cos of phi = a + d, given d = phi - a (exact when phi and a are within a factor 2, Sterbenz)
+// and s0, c0 of a: sincos_add where |d| <= kNearMax, qsincos(phi) elsewhere (and for NaN), lane by
+// lane, so that each lane gets what V = double gets.
+template <class V>
+void qsincos_near(const V& phi, const V& d, const V& s0, const V& c0, V& s, V& c) {
+  const MaskOf<V> near = vabs(d) <= kNearMax;
+  if (all(near)) {
+    sincos_add(s0, c0, d, s, c);
+    return;
+  }
+  qsincos(phi, s, c);
+  if (!any(near)) return;
+  V sn, cn;
+  sincos_add(s0, c0, d, sn, cn);
+  s = select(near, sn, s);
+  c = select(near, cn, c);
+}
+
 template <class V>
 V qexp(V x) {
   if (all(x <= kExpMax)) return exp_core(x);

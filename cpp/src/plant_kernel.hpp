@@ -66,15 +66,13 @@ V lugre_zdot_t(const ModelConstants& c, const V& z, const V& v) {
   return v - ((c.sigma0 * vabs(v)) * z) / g;
 }
 
-// Everything but the friction force. decide_contact: the contact comes from the tyre (and is
-// returned in contact), else it is the given one. with_ext: also F_ext (else 0), which only the
-// mode decision and a stuck strut use.
+// Everything but the friction force, with s, co = sin, cos of x's arm angle. decide_contact: the
+// contact comes from the tyre (and is returned in contact), else it is the given one. with_ext:
+// also F_ext (else 0), which only the mode decision and a stuck strut use.
 template <class V>
-ForcesT<V> forces_base(const ModelConstants& c, const MassT<V>& m, const V* x, const InputsT<V>& u,
-                       MaskOf<V>& contact, bool decide_contact, bool with_ext = true) {
-  const V phi = x[X_PHI], phid = x[X_PHI_DOT];
-  V s, co;
-  qsincos(phi, s, co);
+ForcesT<V> forces_at(const ModelConstants& c, const MassT<V>& m, const V* x, const V& s, const V& co,
+                     const InputsT<V>& u, MaskOf<V>& contact, bool decide_contact, bool with_ext = true) {
+  const V phid = x[X_PHI_DOT];
   const V l = vsqrt(c.l2 + c.k2 * co);
   const V inv_l = 1.0 / l;
   const V dl = (c.negk * s) * inv_l;               // d l_S / d phi
@@ -123,6 +121,14 @@ ForcesT<V> forces_base(const ModelConstants& c, const MassT<V>& m, const V* x, c
 }
 
 template <class V>
+ForcesT<V> forces_base(const ModelConstants& c, const MassT<V>& m, const V* x, const InputsT<V>& u,
+                       MaskOf<V>& contact, bool decide_contact, bool with_ext = true) {
+  V s, co;
+  qsincos(x[X_PHI], s, co);
+  return forces_at(c, m, x, s, co, u, contact, decide_contact, with_ext);
+}
+
+template <class V>
 void apply_friction_t(const ModelConstants& c, ForcesT<V>& f, const V* x, const ModeT<V>& m) {
   switch (c.fmodel) {
     case FrictionModel::None:
@@ -145,25 +151,34 @@ void apply_friction_t(const ModelConstants& c, ForcesT<V>& f, const V* x, const 
   f.z_C_ddot = f.a_z + f.b_z * f.F_S;
 }
 
-// with_ext = false: F_ext only where needed (a stuck lane), else 0.
+// The forces in mode m, with s, co = sin, cos of x's arm angle. with_ext = false: F_ext only where
+// needed (a stuck lane), else 0.
 template <class V>
-ForcesT<V> forces_t(const ModelConstants& c, const MassT<V>& mass, const V* x, const InputsT<V>& u,
-                    const ModeT<V>& m, bool with_ext = true) {
+ForcesT<V> forces_in(const ModelConstants& c, const MassT<V>& mass, const V* x, const V& s, const V& co,
+                     const InputsT<V>& u, const ModeT<V>& m, bool with_ext = true) {
   MaskOf<V> contact = m.contact;
-  ForcesT<V> f = forces_base(c, mass, x, u, contact, false, with_ext || any(m.stick));
+  ForcesT<V> f = forces_at(c, mass, x, s, co, u, contact, false, with_ext || any(m.stick));
   apply_friction_t(c, f, x, m);
   return f;
 }
 
-// The mode at x (eq. 8 stick test with window eps; tyre contact from compression and force) and the
-// forces in it.
 template <class V>
-ModeT<V> select_mode_t(const ModelConstants& c, const MassT<V>& mass, const V* x, const InputsT<V>& u,
-                       ForcesT<V>& f) {
+ForcesT<V> forces_t(const ModelConstants& c, const MassT<V>& mass, const V* x, const InputsT<V>& u,
+                    const ModeT<V>& m, bool with_ext = true) {
+  V s, co;
+  qsincos(x[X_PHI], s, co);
+  return forces_in(c, mass, x, s, co, u, m, with_ext);
+}
+
+// The mode at x (eq. 8 stick test with window eps; tyre contact from compression and force) and the
+// forces in it; s, co = sin, cos of x's arm angle.
+template <class V>
+ModeT<V> select_mode_at(const ModelConstants& c, const MassT<V>& mass, const V* x, const V& s, const V& co,
+                        const InputsT<V>& u, ForcesT<V>& f) {
   ModeT<V> m;
   m.stick = MaskOf<V>(false);
   m.dir = V(1.0);
-  f = forces_base(c, mass, x, u, m.contact, true);
+  f = forces_at(c, mass, x, s, co, u, m.contact, true);
   if (c.fmodel == FrictionModel::CoulombViscous || c.fmodel == FrictionModel::Stribeck) {
     const V v = f.l_S_dot;
     const V level = karnopp_level_t(c, x, v);
@@ -178,6 +193,14 @@ ModeT<V> select_mode_t(const ModelConstants& c, const MassT<V>& mass, const V* x
   }
   apply_friction_t(c, f, x, m);
   return m;
+}
+
+template <class V>
+ModeT<V> select_mode_t(const ModelConstants& c, const MassT<V>& mass, const V* x, const InputsT<V>& u,
+                       ForcesT<V>& f) {
+  V s, co;
+  qsincos(x[X_PHI], s, co);
+  return select_mode_at(c, mass, x, s, co, u, f);
 }
 
 template <class V>
@@ -222,20 +245,22 @@ void rhs_from_t(const ModelConstants& c, const V* x, const InputsT<V>& u, const 
 template <class V>
 struct RoadsT {
   const Road* const* road;  // one per lane
-  V t0, dt;
+  V t0, dt, inv_dt;
 };
 
 template <class V>
 RoadsT<V> roads_of(const Road* const* roads) {
   constexpr int N = LaneTraits<V>::N;
-  double t0[N], dt[N];
+  double t0[N], dt[N], inv_dt[N];
   for (int i = 0; i < N; ++i) {
     t0[i] = roads[i]->t0;
     dt[i] = roads[i]->dt;
+    inv_dt[i] = 1.0 / dt[i];
   }
-  RoadsT<V> r{roads, 0.0, 0.0};
+  RoadsT<V> r{roads, 0.0, 0.0, 0.0};
   load(r.t0, t0);
   load(r.dt, dt);
+  load(r.inv_dt, inv_dt);
   return r;
 }
 
@@ -289,24 +314,108 @@ InputsT<V> road_inputs(const RoadsT<V>& roads, const V& t, const V& u_act) {
   return in;
 }
 
-// One classic RK4 step of size h from t in the mode selected at its start (returned).
 template <class V>
-ModeT<V> rk4_step_t(const ModelConstants& c, const MassT<V>& mass, const RoadsT<V>& roads, V* x, const V& t,
-                    const V& h, const V& u_act) {
-  const InputsT<V> in0 = road_inputs(roads, t, u_act);
-  const InputsT<V> inh = road_inputs(roads, t + 0.5 * h, u_act);
-  const InputsT<V> in1 = road_inputs(roads, t + h, u_act);
+void road_step(const RoadsT<V>& roads, const V& t, const V& h, const V& u_act, InputsT<V>& in0, InputsT<V>& inh,
+               InputsT<V>& in1);
+
+// road_step for V = double on each lane: what each case gets on its own (lanes on different pieces).
+template <class V>
+void road_step_by_lane(const RoadsT<V>& roads, const V& t, const V& h, const V& u_act, InputsT<V>& in0,
+                       InputsT<V>& inh, InputsT<V>& in1) {
+  in0 = inh = in1 = InputsT<V>{t, t, u_act};
+  InputsT<V>* out[3] = {&in0, &inh, &in1};
+  for (int i = 0; i < LaneTraits<V>::N; ++i) {
+    const Road* road = roads.road[i];
+    const RoadsT<double> one{&road, lane(roads.t0, i), lane(roads.dt, i), lane(roads.inv_dt, i)};
+    InputsT<double> r[3];
+    road_step(one, lane(t, i), lane(h, i), lane(u_act, i), r[0], r[1], r[2]);
+    for (int j = 0; j < 3; ++j) {
+      set_lane(out[j]->z_R, i, r[j].z_R);
+      set_lane(out[j]->z_R_dot, i, r[j].z_R_dot);
+    }
+  }
+}
+
+// The road at a step's three instants t, t + h/2, t + h. Where all three lie on one interior piece of
+// every lane's road (the cubic between samples k and k + 1, central tangents at both, k >= 1 and
+// k + 2 <= n - 1: a 1 ms road holds ten 0.1 ms steps per piece), the piece is written once in powers
+// of u = s - k and evaluated by Horner's rule; elsewhere road_inputs at each instant. The two forms
+// are the same cubic, different in rounding only.
+template <class V>
+void road_step(const RoadsT<V>& roads, const V& t, const V& h, const V& u_act, InputsT<V>& in0, InputsT<V>& inh,
+               InputsT<V>& in1) {
+  constexpr int N = LaneTraits<V>::N;
+  const V th = t + 0.5 * h, t1 = t + h;
+  const V s0 = (t - roads.t0) * roads.inv_dt, s1 = (t1 - roads.t0) * roads.inv_dt;
+  double sd0[N], sd1[N], kd[N], a0[N], a1[N], a2[N], a3[N];
+  store(s0, sd0);
+  store(s1, sd1);
+  bool inside = true;
+  for (int i = 0; i < N && inside; ++i) {
+    const std::vector<double>& z = roads.road[i]->z;
+    const double n = static_cast<double>(z.size());
+    inside = sd0[i] >= 1.0 && sd0[i] + 2.0 < n;  // false for NaN
+    if (!inside) break;
+    const size_t k = static_cast<size_t>(sd0[i]);
+    kd[i] = static_cast<double>(k);
+    inside = sd1[i] <= kd[i] + 1.0;
+    const double p0 = z[k], p1 = z[k + 1], m0 = 0.5 * (z[k + 1] - z[k - 1]), m1 = 0.5 * (z[k + 2] - z[k]);
+    a0[i] = p0;
+    a1[i] = m0;
+    a2[i] = (3.0 * (p1 - p0) - 2.0 * m0) - m1;
+    a3[i] = (2.0 * (p0 - p1) + m0) + m1;
+  }
+  if (!inside) {
+    if constexpr (N == 1) {
+      in0 = road_inputs(roads, t, u_act);
+      inh = road_inputs(roads, th, u_act);
+      in1 = road_inputs(roads, t1, u_act);
+    } else {
+      road_step_by_lane(roads, t, h, u_act, in0, inh, in1);
+    }
+    return;
+  }
+  V K, A0, A1, A2, A3;
+  load(K, kd);
+  load(A0, a0);
+  load(A1, a1);
+  load(A2, a2);
+  load(A3, a3);
+  const V B2 = 2.0 * A2, B3 = 3.0 * A3;
+  const V u[3] = {s0 - K, (th - roads.t0) * roads.inv_dt - K, s1 - K};
+  InputsT<V>* out[3] = {&in0, &inh, &in1};
+  for (int j = 0; j < 3; ++j) {
+    out[j]->z_R = A0 + u[j] * (A1 + u[j] * (A2 + u[j] * A3));
+    out[j]->z_R_dot = (A1 + u[j] * (B2 + u[j] * B3)) * roads.inv_dt;
+    out[j]->u_act = u_act;
+  }
+}
+
+// One classic RK4 step of size h from t in the mode selected at its start (returned). The stages'
+// arm angles lie within h |phi'| of the step's start: their sin and cos follow from the start's by
+// the angle-addition formula (qsincos_near). Everything is inlined into the step (flatten): the
+// constants stay in registers and the forces are never stored.
+template <class V>
+[[gnu::flatten]] ModeT<V> rk4_step_t(const ModelConstants& c, const MassT<V>& mass, const RoadsT<V>& roads, V* x,
+                                     const V& t, const V& h, const V& u_act) {
+  InputsT<V> in0, inh, in1;
+  road_step(roads, t, h, u_act, in0, inh, in1);
   V k1[N_STATES], k2[N_STATES], k3[N_STATES], k4[N_STATES], xs[N_STATES];
   ForcesT<V> f;
-  const ModeT<V> m = select_mode_t(c, mass, x, in0, f);
+  V s0, c0, s, co;
+  qsincos(x[X_PHI], s0, c0);
+  const ModeT<V> m = select_mode_at(c, mass, x, s0, c0, in0, f);
   rhs_from_t(c, x, in0, f, k1);
   const V hh = 0.5 * h;
   for (int i = 0; i < N_STATES; ++i) xs[i] = x[i] + hh * k1[i];
-  rhs_from_t(c, xs, inh, forces_t(c, mass, xs, inh, m, false), k2);
+  qsincos_near(xs[X_PHI], xs[X_PHI] - x[X_PHI], s0, c0, s, co);
+  rhs_from_t(c, xs, inh, forces_in(c, mass, xs, s, co, inh, m, false), k2);
   for (int i = 0; i < N_STATES; ++i) xs[i] = x[i] + hh * k2[i];
-  rhs_from_t(c, xs, inh, forces_t(c, mass, xs, inh, m, false), k3);
+  qsincos_near(xs[X_PHI], xs[X_PHI] - x[X_PHI], s0, c0, s, co);
+  rhs_from_t(c, xs, inh, forces_in(c, mass, xs, s, co, inh, m, false), k3);
   for (int i = 0; i < N_STATES; ++i) xs[i] = x[i] + h * k3[i];
-  rhs_from_t(c, xs, in1, forces_t(c, mass, xs, in1, m, false), k4);
+  qsincos_near(xs[X_PHI], xs[X_PHI] - x[X_PHI], s0, c0, s, co);
+  rhs_from_t(c, xs, in1, forces_in(c, mass, xs, s, co, in1, m, false), k4);
   const V h6 = h / 6.0;
   for (int i = 0; i < N_STATES; ++i) x[i] = x[i] + h6 * (((k1[i] + 2.0 * k2[i]) + 2.0 * k3[i]) + k4[i]);
   // The rate limit holds the slope at its bound; a step may overshoot it by O(h).

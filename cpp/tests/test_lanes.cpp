@@ -3,7 +3,8 @@
 // the same instants: stick and slip, lift-off and contact, a saturated actuator, different masses
 // and roads, a case that diverges mid-batch and cases that settle early on the quiet road (so lanes
 // are refilled at different ticks); for each friction law and a tabulated spring. And the kernel's
-// own sin, cos and exp stay within 1.5 ulp of the x87 extended-precision results.
+// own sin, cos and exp stay within 1.5 ulp of the x87 extended-precision results, and the RK4 stages'
+// sin and cos by the angle-addition formula within 2.5e-16 of them.
 #include <cfloat>
 #include <cmath>
 #include <cstring>
@@ -45,6 +46,42 @@ void check_math() {
 }
 
 bool same(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
+
+// The RK4 stages' sin and cos by the angle-addition formula (sincos_add, from the step start's a and
+// the stage's offset d): within 2.5e-16 of the exact sin, cos of a + d for every |d| <= kNearMax, on a
+// dense grid over [-4, 4] rad (every arm angle, and beyond), and within 4e-16 of qsincos(a + d); past
+// kNearMax (and for NaN) qsincos_near is qsincos itself.
+void check_near_sincos() {
+  double worst_exact = 0, worst_direct = 0;
+  const long n_a = 400000;
+  for (long i = 0; i <= n_a; ++i) {
+    const double a = -4.0 + 8.0 * static_cast<double>(i) / static_cast<double>(n_a);
+    double s0, c0;
+    qsincos(a, s0, c0);
+    for (int j = -16; j <= 16; ++j) {
+      // offsets up to the range's end, and a hair inside it off the grid
+      const double phi = a + kNearMax * (static_cast<double>(j) / 16.0) * (1.0 - 1e-7 * static_cast<double>(i % 5));
+      const double d = phi - a;
+      double s, c, sd, cd;
+      qsincos_near(phi, d, s0, c0, s, c);
+      const long double exact = static_cast<long double>(a) + static_cast<long double>(d);
+      worst_exact = std::max(worst_exact, static_cast<double>(std::max(fabsl(s - sinl(exact)), fabsl(c - cosl(exact)))));
+      qsincos(phi, sd, cd);
+      worst_direct = std::max(worst_direct, std::max(std::fabs(s - sd), std::fabs(c - cd)));
+    }
+  }
+  CHECK(worst_exact <= 2.5e-16 && worst_direct <= 4e-16, "near sin/cos: %.3g from exact, %.3g from qsincos",
+        worst_exact, worst_direct);
+  for (double d : {1.0001 * kNearMax, -0.01, 0.5, std::nan("")}) {
+    const double a = 1.2, phi = a + d;
+    double s0, c0, s, c, sd, cd;
+    qsincos(a, s0, c0);
+    qsincos_near(phi, d, s0, c0, s, c);
+    qsincos(phi, sd, cd);
+    CHECK((same(s, sd) && same(c, cd)) || (std::isnan(d) && std::isnan(s) && std::isnan(c)),
+          "past the near range (d = %g): qsincos", d);
+  }
+}
 
 // The first difference between two records ("" when bit-identical).
 std::string differs(const SimRecord& a, const SimRecord& b) {
@@ -126,6 +163,7 @@ Mix run_mix(const char* what, const Params& p, double settle) {
 
 int main() {
   check_math();
+  check_near_sincos();
 
   Params p = qcar_test::paper_rig();
   const Mix m = run_mix("stribeck", p, 4.0);
