@@ -32,6 +32,7 @@ add_library(qcar_plant STATIC
   cpp/src/controllers.cpp
   cpp/src/friction.cpp
   cpp/src/steppers.cpp
+  cpp/src/steppers_avx2.cpp
   cpp/src/cvode_stepper.cpp
   cpp/src/simulation.cpp
   cpp/src/verdict.cpp

@@ -12,19 +12,11 @@
 #include <thread>
 
 #include "lanes.hpp"
+#include "stepper_isa.hpp"
 
 namespace qcar {
 
 namespace {
-bool cpu_has_avx2() {
-#if defined(__x86_64__) || defined(__i386__)
-  __builtin_cpu_init();
-  return __builtin_cpu_supports("avx2");
-#else
-  return false;
-#endif
-}
-
 LaneKernel lane_kernel(LaneIsa isa) {
   if (isa == LaneIsa::Avx2 && !cpu_has_avx2()) throw std::invalid_argument("this CPU has no AVX2");
   if (isa == LaneIsa::Portable || (isa == LaneIsa::Auto && !cpu_has_avx2())) return integrate_lanes_portable;

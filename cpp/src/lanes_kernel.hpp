@@ -20,7 +20,7 @@ void integrate_lanes_t(const LaneSlot* s, long n) {
     const ModelConstants& ci = *s[i].constants;
     set_lane(mass.mC, i, ci.mC);
     set_lane(mass.mCW, i, ci.mCW);
-    set_lane(mass.mCWg, i, ci.mCWg);
+    set_lane(mass.mCg, i, ci.mCg);
     set_lane(mass.inv_mCW, i, ci.inv_mCW);
     for (int j = 0; j < N_STATES; ++j) set_lane(x[j], i, s[i].x[j]);
     set_lane(t0, i, s[i].t0);
@@ -28,9 +28,8 @@ void integrate_lanes_t(const LaneSlot* s, long n) {
     set_lane(u, i, s[i].u_act);
     roads[i] = s[i].road;
   }
-  ModeT<V> m{MaskOf<V>(false), V(1.0), MaskOf<V>(true)};
   const RoadsT<V> rv = roads_of<V>(roads);
-  for (long k = 0; k < n; ++k) m = rk4_step_t(c, mass, rv, x, t0 + static_cast<double>(k) * h, h, u);
+  const ModeT<V> m = rk4_steps_t(c, mass, rv, x, t0, n, h, u);
   for (int i = 0; i < N; ++i) {
     for (int j = 0; j < N_STATES; ++j) s[i].x[j] = lane(x[j], i);
     Mode& out = *s[i].mode;

@@ -153,7 +153,8 @@ void Model::build_constants() {
   c.negk = -k;
   c.mWlt = c.mW * c.lt;
   c.mWltlt = c.mWlt * c.lt;
-  c.mWglt = c.mW * c.grav * c.lt;
+  c.mWg = c.mW * c.grav;
+  c.mW2lt = c.mW * c.mWlt;
   c.negmWlt = -c.mW * c.lt;
   c.cW = p_.tyre.c_W;
   c.dW = p_.tyre.d_W;
@@ -184,7 +185,7 @@ void Model::build_constants() {
   }
   c.mC = m_C_;
   c.mCW = m_C_ + c.mW;
-  c.mCWg = c.mCW * c.grav;
+  c.mCg = c.mC * c.grav;
   c.inv_mCW = 1.0 / c.mCW;
 }
 

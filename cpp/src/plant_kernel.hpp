@@ -36,7 +36,7 @@ struct InputsT {
 // The mass-dependent constants of each lane.
 template <class V>
 struct MassT {
-  V mC, mCW, mCWg, inv_mCW;  // m_C, m_C + m_W, (m_C + m_W) g, 1 / (m_C + m_W)
+  V mC, mCW, mCg, inv_mCW;  // m_C, m_C + m_W, m_C g, 1 / (m_C + m_W)
 };
 
 template <class V>
@@ -97,14 +97,20 @@ ForcesT<V> forces_at(const ModelConstants& c, const MassT<V>& m, const V* x, con
   f.F_act = c.act_T > 0 ? x[X_FACT] : u.u_act;
   f.F_other = (f.F_spring + f.F_damper) + f.F_act;
 
-  // Lagrange: M [z'', phi''] = h, with h_phi = h_phi0 + dl * F_S (Q_phi of the strut is F_S dl_S/dphi).
-  const V det = c.mWltlt * (m.mC + (c.mW * co) * co);
+  // Lagrange: M [z'', phi''] = h with h_z = F_R - (m_C + m_W) g - m_W l* cos(phi) phi'^2 and
+  // h_phi = sin(phi) (l* F_R - m_W g l*) + dl F_S (Q_phi of the strut is F_S dl_S/dphi), solved by
+  // Cramer's rule, det M = m_W l*^2 (m_C + m_W cos^2). Multiplied out, the gravity terms of phi''
+  // cancel exactly (in floating point they would cancel only to rounding), and sin^2 = 1 - cos^2:
+  //   a_phi = sin (m_C F_R + m_W^2 l* cos phi'^2) l* / det
+  //   a_z = (cos^2 (F_R - m_W g) - m_C g - m_W l* cos phi'^2) / (m_C + m_W cos^2)
+  // four operations from F_R to each (F_R comes last in a stage: it needs the stage's speeds).
+  const V co2 = co * co;
+  const V det = c.mWltlt * (m.mC + c.mW * co2);
   const V inv_det = 1.0 / det;
-  const V h_z = (f.F_R - m.mCWg) - ((c.mWlt * co) * phid) * phid;
-  const V h_phi0 = (s * c.lt) * f.F_R - c.mWglt * s;
-  f.a_phi = (m.mCW * h_phi0 - (c.mWlt * s) * h_z) * inv_det;
+  const V pd2 = phid * phid;
+  f.a_phi = (s * (c.lt * inv_det)) * (m.mC * f.F_R + (c.mW2lt * co) * pd2);
   f.b_phi = (m.mCW * dl) * inv_det;
-  f.a_z = (c.mWltlt * h_z - (c.mWlt * s) * h_phi0) * inv_det;
+  f.a_z = (co2 * f.F_R - ((c.mWg * co2 + m.mCg) + (c.mWlt * co) * pd2)) * (c.mWltlt * inv_det);
   f.b_z = ((c.negmWlt * s) * dl) * inv_det;
 
   // Force the friction element must supply so that l_S'' = -l_S'/tau_stick (the strut stays stuck):
@@ -391,31 +397,49 @@ void road_step(const RoadsT<V>& roads, const V& t, const V& h, const V& u_act, I
   }
 }
 
-// One classic RK4 step of size h from t in the mode selected at its start (returned). The stages'
-// arm angles lie within h |phi'| of the step's start: their sin and cos follow from the start's by
-// the angle-addition formula (qsincos_near). Everything is inlined into the step (flatten): the
-// constants stay in registers and the forces are never stored.
+// An arm angle with its sin and cos by qsincos: the anchor from which nearby angles' sin and cos
+// follow by angle addition (qsincos_near).
+template <class V>
+struct AngleT {
+  V a, s, c;
+};
+
+template <class V>
+AngleT<V> angle_of(const V& a) {
+  AngleT<V> r{a, a, a};
+  qsincos(a, r.s, r.c);
+  return r;
+}
+
+// One classic RK4 step of size h from t in the mode selected at its start (returned). The arm angles
+// of the step's first three stages lie within 1.5 h |phi'| of the anchor (the previous step's last
+// stage, or the step's start): their sin and cos follow from the anchor's by angle addition, and the
+// last stage's, computed directly off the chain of dependent operations that runs from stage to stage,
+// becomes the next step's anchor. So every sin and cos is one angle addition away from a direct one
+// (no error accumulates from step to step), and the chain never waits for a direct one. Everything is
+// inlined into the step (flatten): the constants stay in registers and the forces are never stored.
 template <class V>
 [[gnu::flatten]] ModeT<V> rk4_step_t(const ModelConstants& c, const MassT<V>& mass, const RoadsT<V>& roads, V* x,
-                                     const V& t, const V& h, const V& u_act) {
+                                     const V& t, const V& h, const V& u_act, AngleT<V>& anchor) {
   InputsT<V> in0, inh, in1;
   road_step(roads, t, h, u_act, in0, inh, in1);
   V k1[N_STATES], k2[N_STATES], k3[N_STATES], k4[N_STATES], xs[N_STATES];
   ForcesT<V> f;
-  V s0, c0, s, co;
-  qsincos(x[X_PHI], s0, c0);
-  const ModeT<V> m = select_mode_at(c, mass, x, s0, c0, in0, f);
+  const AngleT<V> A = anchor;
+  V s, co;
+  qsincos_near(x[X_PHI], x[X_PHI] - A.a, A.s, A.c, s, co);
+  const ModeT<V> m = select_mode_at(c, mass, x, s, co, in0, f);
   rhs_from_t(c, x, in0, f, k1);
   const V hh = 0.5 * h;
   for (int i = 0; i < N_STATES; ++i) xs[i] = x[i] + hh * k1[i];
-  qsincos_near(xs[X_PHI], xs[X_PHI] - x[X_PHI], s0, c0, s, co);
+  qsincos_near(xs[X_PHI], xs[X_PHI] - A.a, A.s, A.c, s, co);
   rhs_from_t(c, xs, inh, forces_in(c, mass, xs, s, co, inh, m, false), k2);
   for (int i = 0; i < N_STATES; ++i) xs[i] = x[i] + hh * k2[i];
-  qsincos_near(xs[X_PHI], xs[X_PHI] - x[X_PHI], s0, c0, s, co);
+  qsincos_near(xs[X_PHI], xs[X_PHI] - A.a, A.s, A.c, s, co);
   rhs_from_t(c, xs, inh, forces_in(c, mass, xs, s, co, inh, m, false), k3);
   for (int i = 0; i < N_STATES; ++i) xs[i] = x[i] + h * k3[i];
-  qsincos_near(xs[X_PHI], xs[X_PHI] - x[X_PHI], s0, c0, s, co);
-  rhs_from_t(c, xs, in1, forces_in(c, mass, xs, s, co, in1, m, false), k4);
+  anchor = angle_of(xs[X_PHI]);
+  rhs_from_t(c, xs, in1, forces_in(c, mass, xs, anchor.s, anchor.c, in1, m, false), k4);
   const V h6 = h / 6.0;
   for (int i = 0; i < N_STATES; ++i) x[i] = x[i] + h6 * (((k1[i] + 2.0 * k2[i]) + 2.0 * k3[i]) + k4[i]);
   // The rate limit holds the slope at its bound; a step may overshoot it by O(h).
@@ -424,7 +448,19 @@ template <class V>
   return m;
 }
 
-inline MassT<double> mass_of(const ModelConstants& c) { return {c.mC, c.mCW, c.mCWg, c.inv_mCW}; }
+// n RK4 steps of size h from t0 (step k from t0 + k h), the anchor of the first the start's angle;
+// returns the last step's mode. The scalar stepper and the lanes both step a segment between event
+// instants by this, so a lane's anchors are the case's own.
+template <class V>
+ModeT<V> rk4_steps_t(const ModelConstants& c, const MassT<V>& mass, const RoadsT<V>& roads, V* x, const V& t0,
+                     long n, const V& h, const V& u_act) {
+  ModeT<V> m{MaskOf<V>(false), V(1.0), MaskOf<V>(true)};
+  AngleT<V> anchor = angle_of(x[X_PHI]);
+  for (long k = 0; k < n; ++k) m = rk4_step_t(c, mass, roads, x, t0 + static_cast<double>(k) * h, h, u_act, anchor);
+  return m;
+}
+
+inline MassT<double> mass_of(const ModelConstants& c) { return {c.mC, c.mCW, c.mCg, c.inv_mCW}; }
 
 inline Mode to_mode(const ModeT<double>& m) {
   Mode out;

@@ -130,7 +130,7 @@ void PlantLoop::integrate(double t0, double t1) {
     long n;
     double h;
     if (!fixed_steps_for(t0, t1, n, h)) return;
-    for (long i = 0; i < n; ++i) mode_ = rk4_->step(x_, t0 + static_cast<double>(i) * h, h, in_.u_act);
+    mode_ = rk4_->steps(x_, t0, n, h, in_.u_act);
     fixed_steps_ += n;
   } else {
     if (t1 <= t0) return;

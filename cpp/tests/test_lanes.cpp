@@ -4,7 +4,8 @@
 // and roads, a case that diverges mid-batch and cases that settle early on the quiet road (so lanes
 // are refilled at different ticks); for each friction law and a tabulated spring. And the kernel's
 // own sin, cos and exp stay within 1.5 ulp of the x87 extended-precision results, and the RK4 stages'
-// sin and cos by the angle-addition formula within 2.5e-16 of them.
+// sin and cos by the angle-addition formula within 2.5e-16 of them; the fixed stepper's baseline and
+// AVX2 builds agree bit for bit.
 #include <cfloat>
 #include <cmath>
 #include <cstring>
@@ -12,6 +13,7 @@
 #include <string>
 
 #include "../src/lane_math.hpp"
+#include "../src/stepper_isa.hpp"
 #include "qcar/batch.hpp"
 #include "rig.hpp"
 
@@ -98,6 +100,28 @@ std::string differs(const SimRecord& a, const SimRecord& b) {
   return "";
 }
 
+// The fixed stepper's two builds (stepper_isa.hpp) give the same states and modes bit for bit, over
+// segments of a rough road with stick, slip and lift-off.
+void check_stepper_builds(const Params& p) {
+  if (!cpu_has_avx2()) return;
+  const Model model(p, 45.0);
+  std::mt19937_64 rng(5);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  Road road{0.0, 1e-3, std::vector<double>(1201, 0.0)};
+  for (size_t i = 1; i < road.z.size(); ++i) road.z[i] = 0.99 * road.z[i - 1] + 0.004 * n01(rng);
+  State a = model.trim_state(), b = a;
+  a[X_PHI_DOT] = b[X_PHI_DOT] = 0.5;
+  long differ = 0;
+  for (int seg = 0; seg < 200; ++seg) {
+    const double t0 = 5e-3 * seg, u = 400.0 * std::sin(seg * 0.3);
+    const Mode ma = rk4_steps_generic(model.constants(), road, a.data(), t0, 50, 1e-4, u);
+    const Mode mb = rk4_steps_avx2(model.constants(), road, b.data(), t0, 50, 1e-4, u);
+    for (int j = 0; j < N_STATES; ++j) differ += !same(a[j], b[j]);
+    differ += ma.friction != mb.friction || ma.slip_dir != mb.slip_dir || ma.contact != mb.contact;
+  }
+  CHECK(differ == 0 && a.allFinite(), "the stepper's baseline and AVX2 builds differ (%ld values)", differ);
+}
+
 struct Mix {
   bool stick = false, slip = false, lifted = false, diverged = false, saturated = false, settled_early = false;
 };
@@ -166,6 +190,7 @@ int main() {
   check_near_sincos();
 
   Params p = qcar_test::paper_rig();
+  check_stepper_builds(p);
   const Mix m = run_mix("stribeck", p, 4.0);
   CHECK(m.stick && m.slip && m.lifted && m.diverged && m.saturated && m.settled_early,
         "the batch mixes the modes: stick %d slip %d lift-off %d diverged %d saturated %d settled early %d", m.stick,

@@ -74,7 +74,7 @@ struct Trim {
 struct ModelConstants {
   double mW, grav, lt;                   // m_W, g, l*
   double l2, k2, negk;                   // l_A^2 + l_T^2, 2 l_A l_T, -l_A l_T
-  double mWlt, mWltlt, mWglt, negmWlt;   // m_W l*, m_W l* l*, m_W g l*, (-m_W) l*
+  double mWlt, mWltlt, mWg, mW2lt, negmWlt;  // m_W l*, m_W l* l*, m_W g, m_W m_W l*, (-m_W) l*
   double cW, dW;
   bool lift_off;
   const Characteristic* spring;          // the model's own (prepared) characteristics
@@ -86,7 +86,7 @@ struct ModelConstants {
   double F_coul, dF, inv_v_strib, T_strib, inv_T_strib, d_visc, eps_window, inv_tau_stick, sigma0, sigma1;
   double act_T, act_2dT, inv_act_TT, rate_max;  // T, 2 d T, 1 / (T T)
   double sens_T[N_SENSORS], sens_2dT[N_SENSORS], inv_sens_TT[N_SENSORS];
-  double mC, mCW, mCWg, inv_mCW;         // this model's m_C, m_C + m_W, (m_C + m_W) g, 1 / (m_C + m_W)
+  double mC, mCW, mCg, inv_mCW;          // this model's m_C, m_C + m_W, m_C g, 1 / (m_C + m_W)
 };
 
 class Model {

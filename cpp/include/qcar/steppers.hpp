@@ -24,7 +24,11 @@ class RK4Stepper {
  public:
   RK4Stepper(const Model& model, const Road& road) : model_(model), road_(road) {}
   // One step of size h from t; returns the mode it used.
-  Mode step(State& x, double t, double h, double u_act) const;
+  Mode step(State& x, double t, double h, double u_act) const { return steps(x, t, 1, h, u_act); }
+  // n steps of size h from t0 (step k from t0 + k h, n >= 1); returns the last one's mode. A step's
+  // arm-angle sin and cos come from the previous step's by angle addition (plant_kernel.hpp), so n
+  // steps at once are faster than n calls of step, and differ from them in rounding only.
+  Mode steps(State& x, double t0, long n, double h, double u_act) const;
 
  private:
   const Model& model_;
