@@ -192,18 +192,22 @@ def scipy_comparison():
 ROOT = Path(__file__).resolve().parents[1]
 BATCH_MASSES = [45.0, 56.4, 67.9, 79.3, 90.7, 102.1, 113.6, 125.0]
 BATCH_CTRLS = ["passive", "velocity:-3000"]
+SINGLE_RUNS = 5      # runs of the single case per round (its best counts)
 
 
 def worker(lanes: int | None) -> None:
     """One measurement in this process (whichever qcar is importable): CPU-ns per fixed step of one case
-    (2 s, 45 kg, class C) and the batch's cases per CPU second (32 cases x 5 s on one thread; lanes
-    None: the revision's own default, which has no lanes option before they came). Prints JSON."""
+    (2 s, 45 kg, class C; the best of SINGLE_RUNS runs) and the batch's cases per CPU second (32 cases
+    x 5 s on one thread; lanes None: the revision's own default, which has no lanes option before they
+    came). Prints JSON."""
     p = qcar.Params.testrig()
     road = qcar.roads.iso8608("C", speed=10.0, duration=T_END + 0.5, seed=1)
     qcar.simulate(p, 45.0, road=road, t_end=T_END, settle=0.0, dt=1e-4)  # warm-up
-    t0 = time.thread_time()  # CPU time of this thread, which runs the C++ loop: robust to a loaded machine
-    r = qcar.simulate(p, 45.0, road=road, t_end=T_END, settle=0.0, dt=1e-4)
-    single = 1e9 * (time.thread_time() - t0) / r.summary["fixed_steps"]
+    single = math.inf
+    for _ in range(SINGLE_RUNS):  # the best of a few: what a quiet machine gives, less the others' spells
+        t0 = time.thread_time()  # CPU time of this thread, which runs the C++ loop: robust to a loaded machine
+        r = qcar.simulate(p, 45.0, road=road, t_end=T_END, settle=0.0, dt=1e-4)
+        single = min(single, 1e9 * (time.thread_time() - t0) / r.summary["fixed_steps"])
     roads = [qcar.roads.iso8608("C", 10.0, 5.0, seed=s) for s in (1, 2)]
     kw = {} if lanes is None else {"lanes": lanes}
     c0 = time.process_time()

@@ -97,7 +97,7 @@ void sincos_core(V x, V& s, V& c) {
   const V r = (x - k * kPio2Hi) - k * kPio2Lo;  // x - k pi/2, |r| <= pi/4 (+ rounding)
   const V z = r * r;
   // The polynomials in z by Estrin's scheme, pairs of terms combined with z^2: the same terms as
-  // Horner's rule with a third of its chain of dependent operations.
+  // Horner's rule with about half of its chain of dependent operations.
   const V z2 = z * z;
   const V ps = r + (z * r) * ((kS1 + z * kS2) + z2 * ((kS3 + z * kS4) + z2 * (kS5 + z * kS6)));
   const V pr = z * ((kC1 + z * kC2) + z2 * ((kC3 + z * kC4) + z2 * (kC5 + z * kC6)));

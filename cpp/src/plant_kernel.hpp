@@ -103,7 +103,7 @@ ForcesT<V> forces_at(const ModelConstants& c, const MassT<V>& m, const V* x, con
   // cancel exactly (in floating point they would cancel only to rounding), and sin^2 = 1 - cos^2:
   //   a_phi = sin (m_C F_R + m_W^2 l* cos phi'^2) l* / det
   //   a_z = (cos^2 (F_R - m_W g) - m_C g - m_W l* cos phi'^2) / (m_C + m_W cos^2)
-  // four operations from F_R to each (F_R comes last in a stage: it needs the stage's speeds).
+  // three operations from F_R to each (F_R comes last in a stage: it needs the stage's speeds).
   const V co2 = co * co;
   const V det = c.mWltlt * (m.mC + c.mW * co2);
   const V inv_det = 1.0 / det;
