@@ -209,8 +209,10 @@ ModeT<V> select_mode_t(const ModelConstants& c, const MassT<V>& mass, const V* x
   return select_mode_at(c, mass, x, s, co, u, f);
 }
 
+// with_sensors = false: the sensor lags' derivatives are left out (the RK4 step has them in closed form).
 template <class V>
-void rhs_from_t(const ModelConstants& c, const V* x, const InputsT<V>& u, const ForcesT<V>& f, V* dx) {
+void rhs_from_t(const ModelConstants& c, const V* x, const InputsT<V>& u, const ForcesT<V>& f, V* dx,
+                bool with_sensors = true) {
   dx[X_ZC] = x[X_ZC_DOT];
   dx[X_ZC_DOT] = f.z_C_ddot;
   dx[X_PHI] = x[X_PHI_DOT];
@@ -235,6 +237,7 @@ void rhs_from_t(const ModelConstants& c, const V* x, const InputsT<V>& u, const 
     default:
       dx[X_FRIC] = V(0.0);
   }
+  if (!with_sensors) return;
   const V y[N_SENSORS] = {f.z_C_ddot, x[X_PHI], x[X_ZC_DOT]};  // Model::sensor_inputs
   for (int i = 0; i < N_SENSORS; ++i) {
     const int k = X_S_ACC + 2 * i;
@@ -397,6 +400,57 @@ void road_step(const RoadsT<V>& roads, const V& t, const V& h, const V& u_act, I
   }
 }
 
+// One RK4 step of size h of the sensor lags, in closed form. A lag is linear, s' = A s + b y with
+// s = (value, rate), A = [[0, 1], [-w, -2 d T w]], b = (0, w), w = 1 / T^2, and nothing of the plant
+// depends on it: RK4's four stages then give exactly (in exact arithmetic)
+//   s_next = P s + G1 y1 + G2 y2 + G3 y3 + G4 y4,  H = h A,
+//   P = I + H + H^2/2 + H^3/6 + H^4/24,  G1 = h/6 (I + H + H^2/2 + H^3/4) b,
+//   G2 = h/6 (2 I + H + H^2/2) b,  G3 = h/6 (2 I + H) b,  G4 = h/6 b,
+// with y1..y4 the stages' inputs (Model::sensor_inputs): the step's stages skip the lags.
+template <class V>
+struct SensorStepT {
+  V P[N_SENSORS][4];      // row-major 2 x 2
+  V G[N_SENSORS][4][2];   // G1..G4
+};
+
+template <class V>
+void lag_times(const ModelConstants& c, int i, const V& h, const V* v, V* out) {  // out = h A v
+  out[0] = h * v[1];
+  out[1] = h * ((-c.inv_sens_TT[i]) * v[0] - (c.sens_2dT[i] * c.inv_sens_TT[i]) * v[1]);
+}
+
+template <class V>
+SensorStepT<V> sensor_step_of(const ModelConstants& c, const V& h) {
+  SensorStepT<V> m;
+  for (int i = 0; i < N_SENSORS; ++i) {
+    if (!(c.sens_T[i] > 0)) continue;
+    for (int j = 0; j < 2; ++j) {  // column j of P by Horner's rule: e + H (e + H/2 (e + H/3 (e + H/4 e)))
+      const V e[2] = {V(j == 0 ? 1.0 : 0.0), V(j == 1 ? 1.0 : 0.0)};
+      V v[2] = {e[0], e[1]}, t[2];
+      for (double q : {4.0, 3.0, 2.0, 1.0}) {
+        lag_times(c, i, h, v, t);
+        v[0] = e[0] + t[0] * (1.0 / q);
+        v[1] = e[1] + t[1] * (1.0 / q);
+      }
+      m.P[i][j] = v[0];
+      m.P[i][2 + j] = v[1];
+    }
+    const V b[2] = {V(0.0), V(c.inv_sens_TT[i])};
+    V Hb[2], H2b[2], H3b[2];
+    lag_times(c, i, h, b, Hb);
+    lag_times(c, i, h, Hb, H2b);
+    lag_times(c, i, h, H2b, H3b);
+    const V h6 = h / 6.0;
+    for (int r = 0; r < 2; ++r) {
+      m.G[i][0][r] = h6 * (((b[r] + Hb[r]) + 0.5 * H2b[r]) + 0.25 * H3b[r]);
+      m.G[i][1][r] = h6 * ((2.0 * b[r] + Hb[r]) + 0.5 * H2b[r]);
+      m.G[i][2][r] = h6 * (2.0 * b[r] + Hb[r]);
+      m.G[i][3][r] = h6 * b[r];
+    }
+  }
+  return m;
+}
+
 // An arm angle with its sin and cos by qsincos: the anchor from which nearby angles' sin and cos
 // follow by angle addition (qsincos_near).
 template <class V>
@@ -420,28 +474,50 @@ AngleT<V> angle_of(const V& a) {
 // inlined into the step (flatten): the constants stay in registers and the forces are never stored.
 template <class V>
 [[gnu::flatten]] ModeT<V> rk4_step_t(const ModelConstants& c, const MassT<V>& mass, const RoadsT<V>& roads, V* x,
-                                     const V& t, const V& h, const V& u_act, AngleT<V>& anchor) {
+                                     const V& t, const V& h, const V& u_act, AngleT<V>& anchor,
+                                     const SensorStepT<V>& lags) {
+  constexpr int NP = X_S_ACC;  // the plant's states; the sensor lags follow them
   InputsT<V> in0, inh, in1;
   road_step(roads, t, h, u_act, in0, inh, in1);
   V k1[N_STATES], k2[N_STATES], k3[N_STATES], k4[N_STATES], xs[N_STATES];
+  V y[4][N_SENSORS];  // the sensors' inputs at the four stages
   ForcesT<V> f;
   const AngleT<V> A = anchor;
   V s, co;
   qsincos_near(x[X_PHI], x[X_PHI] - A.a, A.s, A.c, s, co);
   const ModeT<V> m = select_mode_at(c, mass, x, s, co, in0, f);
-  rhs_from_t(c, x, in0, f, k1);
+  rhs_from_t(c, x, in0, f, k1, false);
+  y[0][0] = f.z_C_ddot, y[0][1] = x[X_PHI], y[0][2] = x[X_ZC_DOT];
   const V hh = 0.5 * h;
-  for (int i = 0; i < N_STATES; ++i) xs[i] = x[i] + hh * k1[i];
+  for (int i = 0; i < NP; ++i) xs[i] = x[i] + hh * k1[i];
   qsincos_near(xs[X_PHI], xs[X_PHI] - A.a, A.s, A.c, s, co);
-  rhs_from_t(c, xs, inh, forces_in(c, mass, xs, s, co, inh, m, false), k2);
-  for (int i = 0; i < N_STATES; ++i) xs[i] = x[i] + hh * k2[i];
+  f = forces_in(c, mass, xs, s, co, inh, m, false);
+  rhs_from_t(c, xs, inh, f, k2, false);
+  y[1][0] = f.z_C_ddot, y[1][1] = xs[X_PHI], y[1][2] = xs[X_ZC_DOT];
+  for (int i = 0; i < NP; ++i) xs[i] = x[i] + hh * k2[i];
   qsincos_near(xs[X_PHI], xs[X_PHI] - A.a, A.s, A.c, s, co);
-  rhs_from_t(c, xs, inh, forces_in(c, mass, xs, s, co, inh, m, false), k3);
-  for (int i = 0; i < N_STATES; ++i) xs[i] = x[i] + h * k3[i];
+  f = forces_in(c, mass, xs, s, co, inh, m, false);
+  rhs_from_t(c, xs, inh, f, k3, false);
+  y[2][0] = f.z_C_ddot, y[2][1] = xs[X_PHI], y[2][2] = xs[X_ZC_DOT];
+  for (int i = 0; i < NP; ++i) xs[i] = x[i] + h * k3[i];
   anchor = angle_of(xs[X_PHI]);
-  rhs_from_t(c, xs, in1, forces_in(c, mass, xs, anchor.s, anchor.c, in1, m, false), k4);
+  f = forces_in(c, mass, xs, anchor.s, anchor.c, in1, m, false);
+  rhs_from_t(c, xs, in1, f, k4, false);
+  y[3][0] = f.z_C_ddot, y[3][1] = xs[X_PHI], y[3][2] = xs[X_ZC_DOT];
   const V h6 = h / 6.0;
-  for (int i = 0; i < N_STATES; ++i) x[i] = x[i] + h6 * (((k1[i] + 2.0 * k2[i]) + 2.0 * k3[i]) + k4[i]);
+  for (int i = 0; i < NP; ++i) x[i] = x[i] + h6 * (((k1[i] + 2.0 * k2[i]) + 2.0 * k3[i]) + k4[i]);
+  for (int i = 0; i < N_SENSORS; ++i) {
+    if (!(c.sens_T[i] > 0)) continue;  // no lag: the slots hold still
+    const int k = X_S_ACC + 2 * i;
+    const V* P = lags.P[i];
+    V v = P[0] * x[k] + P[1] * x[k + 1], r = P[2] * x[k] + P[3] * x[k + 1];
+    for (int j = 0; j < 4; ++j) {
+      v = v + lags.G[i][j][0] * y[j][i];
+      r = r + lags.G[i][j][1] * y[j][i];
+    }
+    x[k] = v;
+    x[k + 1] = r;
+  }
   // The rate limit holds the slope at its bound; a step may overshoot it by O(h).
   x[X_FACT_DOT] = select(x[X_FACT_DOT] > c.rate_max, V(c.rate_max), x[X_FACT_DOT]);
   x[X_FACT_DOT] = select(x[X_FACT_DOT] < -c.rate_max, V(-c.rate_max), x[X_FACT_DOT]);
@@ -456,7 +532,9 @@ ModeT<V> rk4_steps_t(const ModelConstants& c, const MassT<V>& mass, const RoadsT
                      long n, const V& h, const V& u_act) {
   ModeT<V> m{MaskOf<V>(false), V(1.0), MaskOf<V>(true)};
   AngleT<V> anchor = angle_of(x[X_PHI]);
-  for (long k = 0; k < n; ++k) m = rk4_step_t(c, mass, roads, x, t0 + static_cast<double>(k) * h, h, u_act, anchor);
+  const SensorStepT<V> lags = sensor_step_of(c, h);
+  for (long k = 0; k < n; ++k)
+    m = rk4_step_t(c, mass, roads, x, t0 + static_cast<double>(k) * h, h, u_act, anchor, lags);
   return m;
 }
 
