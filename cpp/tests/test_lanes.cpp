@@ -3,7 +3,9 @@
 // the same instants: stick and slip, lift-off and contact, a saturated actuator, different masses
 // and roads, a case that diverges mid-batch and cases that settle early on the quiet road (so lanes
 // are refilled at different ticks); for each friction law and a tabulated spring. And the kernel's
-// own sin, cos and exp stay within 1.5 ulp of the x87 extended-precision results.
+// own sin, cos and exp stay within 1.5 ulp of the x87 extended-precision results, and the RK4 stages'
+// sin and cos by the angle-addition formula within 2.5e-16 of them; the fixed stepper's baseline and
+// AVX2 builds agree bit for bit.
 #include <cfloat>
 #include <cmath>
 #include <cstring>
@@ -11,6 +13,7 @@
 #include <string>
 
 #include "../src/lane_math.hpp"
+#include "../src/stepper_isa.hpp"
 #include "qcar/batch.hpp"
 #include "rig.hpp"
 
@@ -46,6 +49,42 @@ void check_math() {
 
 bool same(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
 
+// The RK4 stages' sin and cos by the angle-addition formula (sincos_add, from the step start's a and
+// the stage's offset d): within 2.5e-16 of the exact sin, cos of a + d for every |d| <= kNearMax, on a
+// dense grid over [-4, 4] rad (every arm angle, and beyond), and within 4e-16 of qsincos(a + d); past
+// kNearMax (and for NaN) qsincos_near is qsincos itself.
+void check_near_sincos() {
+  double worst_exact = 0, worst_direct = 0;
+  const long n_a = 400000;
+  for (long i = 0; i <= n_a; ++i) {
+    const double a = -4.0 + 8.0 * static_cast<double>(i) / static_cast<double>(n_a);
+    double s0, c0;
+    qsincos(a, s0, c0);
+    for (int j = -16; j <= 16; ++j) {
+      // offsets up to the range's end, and a hair inside it off the grid
+      const double phi = a + kNearMax * (static_cast<double>(j) / 16.0) * (1.0 - 1e-7 * static_cast<double>(i % 5));
+      const double d = phi - a;
+      double s, c, sd, cd;
+      qsincos_near(phi, d, s0, c0, s, c);
+      const long double exact = static_cast<long double>(a) + static_cast<long double>(d);
+      worst_exact = std::max(worst_exact, static_cast<double>(std::max(fabsl(s - sinl(exact)), fabsl(c - cosl(exact)))));
+      qsincos(phi, sd, cd);
+      worst_direct = std::max(worst_direct, std::max(std::fabs(s - sd), std::fabs(c - cd)));
+    }
+  }
+  CHECK(worst_exact <= 2.5e-16 && worst_direct <= 4e-16, "near sin/cos: %.3g from exact, %.3g from qsincos",
+        worst_exact, worst_direct);
+  for (double d : {1.0001 * kNearMax, -0.01, 0.5, std::nan("")}) {
+    const double a = 1.2, phi = a + d;
+    double s0, c0, s, c, sd, cd;
+    qsincos(a, s0, c0);
+    qsincos_near(phi, d, s0, c0, s, c);
+    qsincos(phi, sd, cd);
+    CHECK((same(s, sd) && same(c, cd)) || (std::isnan(d) && std::isnan(s) && std::isnan(c)),
+          "past the near range (d = %g): qsincos", d);
+  }
+}
+
 // The first difference between two records ("" when bit-identical).
 std::string differs(const SimRecord& a, const SimRecord& b) {
 #define QCAR_CMP(type, name, init, doc) \
@@ -59,6 +98,28 @@ std::string differs(const SimRecord& a, const SimRecord& b) {
       if (!same(a.signals[i][k], b.signals[i][k])) return a.names[i] + " at sample " + std::to_string(k);
   }
   return "";
+}
+
+// The fixed stepper's two builds (stepper_isa.hpp) give the same states and modes bit for bit, over
+// segments of a rough road with stick, slip and lift-off.
+void check_stepper_builds(const Params& p) {
+  if (!cpu_has_avx2()) return;
+  const Model model(p, 45.0);
+  std::mt19937_64 rng(5);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  Road road{0.0, 1e-3, std::vector<double>(1201, 0.0)};
+  for (size_t i = 1; i < road.z.size(); ++i) road.z[i] = 0.99 * road.z[i - 1] + 0.004 * n01(rng);
+  State a = model.trim_state(), b = a;
+  a[X_PHI_DOT] = b[X_PHI_DOT] = 0.5;
+  long differ = 0;
+  for (int seg = 0; seg < 200; ++seg) {
+    const double t0 = 5e-3 * seg, u = 400.0 * std::sin(seg * 0.3);
+    const Mode ma = rk4_steps_generic(model.constants(), road, a.data(), t0, 50, 1e-4, u);
+    const Mode mb = rk4_steps_avx2(model.constants(), road, b.data(), t0, 50, 1e-4, u);
+    for (int j = 0; j < N_STATES; ++j) differ += !same(a[j], b[j]);
+    differ += ma.friction != mb.friction || ma.slip_dir != mb.slip_dir || ma.contact != mb.contact;
+  }
+  CHECK(differ == 0 && a.allFinite(), "the stepper's baseline and AVX2 builds differ (%ld values)", differ);
 }
 
 struct Mix {
@@ -126,8 +187,10 @@ Mix run_mix(const char* what, const Params& p, double settle) {
 
 int main() {
   check_math();
+  check_near_sincos();
 
   Params p = qcar_test::paper_rig();
+  check_stepper_builds(p);
   const Mix m = run_mix("stribeck", p, 4.0);
   CHECK(m.stick && m.slip && m.lifted && m.diverged && m.saturated && m.settled_early,
         "the batch mixes the modes: stick %d slip %d lift-off %d diverged %d saturated %d settled early %d", m.stick,
