@@ -235,8 +235,9 @@ class LockstepCycle {
   // One tick, or false (nothing of it done, or stopped at a stage) where it would not be steady.
   bool tick(CycleState& s, PlantLoop& plant, Controller& ctrl, std::string& log, std::string& prow,
             std::string& crow) {
-    // Everything this tick needs checked before anything of it is done.
-    if (plant.ended()) return false;
+    // Everything this tick needs checked before anything of it is done (a road that ends before
+    // t_{k+1}: the plant's error, raised by the Python nodes' tick with every earlier tick logged).
+    if (plant.ended() || !plant.road_covers_next_tick()) return false;
     double cmd[4] = {0, 0, 0, 0};
     if (s.pending) {  // last tick's command, as the drive reads and checks it
       if (!L_.read(L_.command, s.pending_data, cmd)) return false;

@@ -161,7 +161,7 @@ void PlantLoop::begin_tick(double F_cmd) {
   if (ended_) throw std::logic_error("the plant has ended (" + reason_ + "); no further ticks");
   if (!std::isfinite(F_cmd)) throw std::invalid_argument("force command is not finite: " + fmt(F_cmd));
   const double t_next = static_cast<double>(k_ + 1) * opt_.Ts;
-  if (t_next > road_.t_end() + 1e-9 * opt_.Ts)
+  if (!road_covers_next_tick())
     throw std::out_of_range("the road ends at t = " + fmt(road_.t_end()) + " s, the plant was asked to run to " +
                             fmt(t_next) + " s");
   const double fmax = model_.params().actuator.force_max;

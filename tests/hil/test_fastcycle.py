@@ -31,6 +31,8 @@ def summary_of(path):
     s = json.loads(path.read_text())
     for key in WALL_KEYS:
         s.pop(key)
+    if s["traceback"] is not None:     # an error's stack names the loop that ran the tick
+        s["traceback"] = s["traceback"].strip().splitlines()[-1]
     return s
 
 
@@ -106,6 +108,13 @@ def test_a_stop_mid_run_is_the_same_stop_sequence(make_session):
     assert summary["fast_cycle_ticks"] >= 0.9 * 500
 
 
+def test_a_road_that_ends_before_the_run_is_the_same_error_with_every_tick_logged(make_session, road):
+    # the fixture's road is 4 s long: the tick that would run past it raises, in Python
+    summary = run_both(make_session, duration=6.0)
+    assert summary["ended"] == "error" and "the road ends at t = 4 s" in summary["error"]
+    assert summary["plant"]["ticks"] == 4000 and summary["fast_cycle_ticks"] >= 0.9 * 4000
+
+
 def test_a_listener_on_the_bus_keeps_every_tick_in_python(make_session):
     session = make_session(fast_cycle=True)
     bus = session.spec.open()            # a third node on the session's channel, listening
@@ -124,3 +133,26 @@ def test_what_the_fast_path_does_not_do_stays_in_python(make_session, kw, why):
     summary = session.run()
     assert summary["ended"] == "completed" and summary["fast_cycle_ticks"] == 0
     assert why in fastcycle.unavailable(session)
+
+
+def test_a_stop_signal_during_the_cpp_cycle_loses_no_tick(make_session):
+    """SIGINT arriving while C++ runs a call's ticks (where a fast run spends its time) stops the
+    run between ticks with every tick the plant made logged: the plant's CSV has a row per tick
+    the node counted, bus.log a line per frame counted, and the plant's own clock agrees."""
+    import os
+    import signal
+    import threading
+
+    road = qcar.roads.parse_road_spec("iso8608:C", duration=61.0, seed=1)
+    session = make_session(fast_cycle=True, duration=60.0, road=road)
+    timer = threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT))
+    timer.start()
+    try:
+        summary = session.run()
+    finally:
+        timer.cancel()
+    assert summary["ended"] == "interrupted" and summary["fast_cycle_ticks"] > 0
+    rows = (session.log_dir / "signals_plant.csv").read_text().splitlines()[1:]
+    assert len(rows) == summary["plant"]["ticks"]
+    assert len((session.log_dir / "bus.log").read_text().splitlines()) == summary["bus_frames_logged"]
+    assert session.plant.t == pytest.approx(summary["plant"]["ticks"] * session.Ts, abs=1e-9)

@@ -21,7 +21,7 @@ def test_sweep_finds_a_narrow_resonance_peak():
 
 
 def test_sweep_over_statespace_tf_and_frd_agree_with_pointwise_mussv():
-    rng = np.random.default_rng(0)
+    np.random.seed(0)     # ct.rss draws from numpy's global generator: the same systems every run
     sys = ct.rss(4, 3, 3, strictly_proper=False)
     blk = [[-1, 0], [1, 0], [1, 1]]
     w = np.array([0.1, 1.0, 10.0])
@@ -36,6 +36,20 @@ def test_sweep_over_statespace_tf_and_frd_agree_with_pointwise_mussv():
     swt = mu_sweep(tf, [[1, 0]], np.geomspace(0.01, 100, 30))
     grid = np.geomspace(0.01, 100, 3000)
     assert swt.peak_upper >= 0.999 * np.max(np.abs(tf(1j * grid)))
+
+
+def test_refinement_looks_on_both_sides_of_a_grid_point_between_its_neighbours():
+    """A peak right of a grid point that is the geometric midpoint of its neighbours: the first
+    refinement round re-creates that point (equal but for rounding); it must not become its own
+    neighbour and stop the search on that side (the sweep once stopped at 1.3806 here)."""
+    tf = ct.tf([-1.4112107, -59.23060307], [1, 4.36367387, 106.41150897])
+    grid = np.geomspace(0.01, 100, 30)
+    sw = mu_sweep(tf, [[1, 0]], grid)
+    dense = np.geomspace(9, 11, 200001)
+    truth = np.max(np.abs(tf(1j * dense)))          # 1.38291 at 9.87 rad/s, between grid points
+    assert np.max(np.abs(tf(1j * grid))) < 0.999 * truth
+    assert sw.peak_upper == pytest.approx(truth, rel=1e-6)
+    assert np.all(np.diff(sw.omega) > 1e-9 * sw.omega[1:])
 
 
 def test_sweep_progress_callback_and_errors():

@@ -90,3 +90,22 @@ def test_the_spec_names_the_covered_test_and_keeps_the_gridded_name():
     assert U.UncertaintySpec.from_claims(old).friction_test == "zames-falb"
     with pytest.raises(U.UncertaintyError, match="friction_test"):
         spec.replace(friction=False).validate()
+
+
+def test_a_stability_margin_proved_on_the_grid_only_is_no_proof(monkeypatch):
+    """robstab's margin counts only with its whole-circle proof: the same real analysis with the
+    proof switched off (a grid-only result, as a proof that ran out of budget returns) gives no
+    margin, so the covered test cannot call the loop robustly stable on grid evidence."""
+    import control as ct
+
+    from qcar.robust import feedback, robstab, ureal
+    from qcar.uncertainty import friction_cover
+
+    # pole at 0.5 - 0.1 g for g in [0.4, 0.6]: stable for every g (margin > 1)
+    G = feedback(ureal("g", 0.5, percent=20) * ct.tf([0.1], [1, -0.5], H), 1)
+    proved, res = friction_cover._stability_margin(G, H)
+    assert res.coverage is not None and proved > 1
+    monkeypatch.setattr(friction_cover, "robstab", lambda *a, **kw: robstab(*a, **kw, guarantee=False))
+    grid_only, res = friction_cover._stability_margin(G, H)
+    assert res.guarantee == "grid points only" and res.lower > 1   # the grid alone would say stable
+    assert np.isnan(grid_only)

@@ -68,6 +68,10 @@ class PlantLoop {
   const Model& model() const { return model_; }
   const LoopOptions& options() const { return opt_; }
   bool ended() const { return ended_; }
+  // Whether the road reaches t_{k+1}, where tick() integrates to (tick() throws otherwise).
+  bool road_covers_next_tick() const {
+    return static_cast<double>(k_ + 1) * opt_.Ts <= road_.t_end() + 1e-9 * opt_.Ts;
+  }
   const std::string& reason() const { return reason_; }
   CvodeStats solver_stats() const;
   long fixed_steps() const { return fixed_steps_; }

@@ -121,8 +121,12 @@ class CoveredTest:
 
 
 def _stability_margin(G, h: float):
+    """robstab's margin of G, or nan when it is not proved on the whole circle: a margin that a
+    budget-limited proof left on the grid's points is no proof of stability."""
     omega = np.geomspace(1.0, 0.999 * math.pi / h, 200)
     res = robstab(G, omega)
+    if res.coverage is None or res.guarantee == "grid points only":
+        return math.nan, res
     return float(res.lower), res
 
 
@@ -154,8 +158,11 @@ def covered_test(p: Params, spec: UncertaintySpec, R: float, order: int = TEST_O
     sm, st = _stability_margin(G, Ts / STEPS)
     say(f"friction test: robust stability of the uncertain loop, margin {sm:.4g}, in {time.perf_counter() - t:.1f} s")
     if not sm > 1:
+        why = ("the uncertain friction loop is not proved robustly stable"
+               + ("" if math.isfinite(sm) else f" (robstab's proof did not close on the whole circle: "
+                                                 f"{st.guarantee}, grid margin {st.lower:.4g})"))
         return CoveredTest(float(R), (lo, hi), k, multiplier, margin, None, sm, time.perf_counter() - t0,
-                           "the uncertain friction loop is not proved robustly stable", st, covers)
+                           why, st, covers)
     t = time.perf_counter()
     fdi = robust_fdi(G, multiplier, k)
     say(f"friction test: frequency condition over the range {'proved' if fdi.proved else 'NOT proved'} "

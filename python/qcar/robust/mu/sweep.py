@@ -155,6 +155,10 @@ def mu_sweep(sys, blk, omega=None, *, refine_rounds=10, n_peaks=3, lower="peaks"
             if hi_w - lo_w <= freq_rtol * max(ws[k], 1e-12):
                 continue  # this peak is resolved
             new.extend(np.geomspace(lo_w, hi_w, 7)[1:-1] if lo_w > 0 else np.linspace(lo_w, hi_w, 7)[1:-1])
+        # A new point equal to a known one but for rounding (the geometric midpoint of a peak's
+        # neighbours is the peak itself) would become the peak's neighbour on one side and stop the
+        # refinement from looking beyond it there.
+        new = _unknown(new, ws)
         if not new:
             break
         evaluate(new, lower is True, 0)
@@ -188,6 +192,14 @@ def mu_sweep(sys, blk, omega=None, *, refine_rounds=10, n_peaks=3, lower="peaks"
 # 21x21, 5 iterations per stage (3.7 ms a frequency, against 22 ms for the screening's 40) leave 29
 # of the 232 frequencies they are run on above the best full bound; 2, 3 or 10 were no faster
 _QUICK_MAXITER = 5
+
+
+def _unknown(new, known, rtol=1e-9):
+    """The points of ``new`` farther than rtol (relative) from every point of ``known`` (sorted)."""
+    new = np.asarray(new, dtype=float)
+    i = np.clip(np.searchsorted(known, new), 1, len(known) - 1) if len(known) > 1 else np.zeros(len(new), int)
+    near = np.minimum(np.abs(known[i] - new), np.abs(known[i - 1] - new)) if len(known) > 1 else np.abs(known[0] - new)
+    return list(new[near > rtol * np.maximum(np.abs(new), 1e-300)])
 
 
 def _local_maxima(y):
