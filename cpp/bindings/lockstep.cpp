@@ -96,8 +96,9 @@ Signal signal_of(const py::tuple& t) {
   s.offset = t[5].cast<double>();
   s.lo = t[6].cast<double>();
   s.hi = t[7].cast<double>();
-  if (s.length < 1 || s.length > 63 || s.start < 0 || s.start + s.length > 64)
-    throw std::invalid_argument("LockstepCycle: a signal's bit field must lie in 64 bits");
+  // up to 62 bits: every raw value of the field is then an exact double and fits an int64_t
+  if (s.length < 1 || s.length > 62 || s.start < 0 || s.start + s.length > 64)
+    throw std::invalid_argument("LockstepCycle: a signal's bit field must have 1..62 bits within 64");
   s.mask = (uint64_t{1} << s.length) - 1;
   s.raw_lo = s.is_signed ? -std::ldexp(1.0, s.length - 1) : 0.0;
   s.raw_hi = s.is_signed ? std::ldexp(1.0, s.length - 1) - 1.0 : static_cast<double>(s.mask);
@@ -111,7 +112,7 @@ Frame frame_of(const py::tuple& t, size_t n_signals) {
   f.crc = t[2].cast<bool>();
   f.crc_seed = t[3].cast<int>();
   for (auto s : t[4].cast<py::list>()) f.signals.push_back(signal_of(s.cast<py::tuple>()));
-  if (f.length < 1 || f.length > 8 || f.signals.size() != n_signals)
+  if (f.length < 1 || f.length > 8 || f.signals.size() != n_signals || f.crc_seed < 0 || f.crc_seed > 255)
     throw std::invalid_argument("LockstepCycle: frame layout of an unexpected shape");
   return f;
 }
@@ -189,6 +190,8 @@ class LockstepCycle {
   // Up to max_ticks steady ticks; returns the whole ticks done (a tick stopped half way,
   // state.stage != 0, is not counted) and the three texts: bus.log, plant and controller rows.
   py::tuple run(CycleState& s, PlantLoop& plant, Controller& ctrl, long max_ticks) {
+    if (max_ticks < 0 || max_ticks > 1000000)
+      throw std::invalid_argument("LockstepCycle.run: max_ticks must be in 0..1000000");
     std::string log, prow, crow;
     log.reserve(static_cast<size_t>(max_ticks) * 160 + 64);
     prow.reserve(static_cast<size_t>(max_ticks) * 300 + 64);

@@ -8,6 +8,7 @@
 // AVX2 builds agree bit for bit.
 #include <cfloat>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <random>
 #include <string>
@@ -103,7 +104,10 @@ std::string differs(const SimRecord& a, const SimRecord& b) {
 // The fixed stepper's two builds (stepper_isa.hpp) give the same states and modes bit for bit, over
 // segments of a rough road with stick, slip and lift-off.
 void check_stepper_builds(const Params& p) {
-  if (!cpu_has_avx2()) return;
+  if (!cpu_has_avx2()) {
+    std::printf("check_stepper_builds: skipped (no AVX2 on this CPU: one build only)\n");
+    return;
+  }
   const Model model(p, 45.0);
   std::mt19937_64 rng(5);
   std::normal_distribution<double> n01(0.0, 1.0);
