@@ -85,9 +85,10 @@ def test_sweep_skips_lower_bounds_that_cannot_raise_the_peak():
     # of each other, so the true maximum is at most half that span from a grid point; near a
     # resonance of damping zeta, |M| falls by 1/sqrt(1 + (dw / (zeta w0))^2) ~ 1 - (dw/(zeta w0))^2 / 2
     # there, i.e. by at most (0.5e-4 / 0.01)^2 / 2 = 1.25e-5 of the peak (zeta = 0.01 at w0 = 1).
+    # (The peak is at sqrt(1 - 2 zeta^2) ~ 0.9999 rad/s, not at the grid point 1.0.)
     ws = np.sort(sw.omega)
-    k = int(np.argmin(np.abs(ws - 1.0)))
-    assert ws[k + 1] - ws[k - 1] <= 1e-4 * ws[k]
+    k = int(np.searchsorted(ws, sw.peak_frequency))
+    assert ws[k] == sw.peak_frequency and ws[k + 1] - ws[k - 1] <= 1e-4 * ws[k]
     zeta, half_span = 0.01, 0.5e-4
     assert sw.peak_lower <= exact <= sw.peak_upper * (1 + 0.5 * (half_span / zeta) ** 2)
     assert sw.peak_lower == pytest.approx(sw.peak_upper, rel=1e-9)
