@@ -75,7 +75,7 @@ def _frame_layout(protocol, name: str, signals: tuple[str, ...]) -> tuple:
 
 
 def unavailable(session) -> str | None:
-    """Why this session's ticks cannot be run by the fast path at all (None: they can)."""
+    """Why the ticks of this HIL run cannot go through the fast path at all (None: they can)."""
     if session.node != "all":
         return "one node per process"
     plant_node, ctrl, runtime = session.plant_node, session.ctrl, session.runtime

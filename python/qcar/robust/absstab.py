@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Multiplier", "AbsStabResult", "AbsStabError", "circle", "tsypkin", "zames_falb",
+__all__ = ["Multiplier", "AbsStabResult", "AbsStabError", "fir_matrices", "circle", "tsypkin", "zames_falb",
            "absolute_stability", "l2_gain", "linear_gain_limit", "fdi_minimum", "CRITERIA"]
 
 CRITERIA = ("circle", "tsypkin", "zames-falb")
@@ -71,6 +71,18 @@ class Multiplier:
         j = np.arange(1, self.order + 1)
         E = np.exp(-1j * np.outer(w, j))
         return self.m0 - E @ self.causal - np.conj(E) @ self.anticausal
+
+
+def fir_matrices(taps) -> tuple:
+    """(A, B, C, D) of the causal FIR sum_j taps[j] z^-j (j = 0..N): a shift register of N states
+    (taps [0, ..., 0, g] is the delay g z^-N)."""
+    taps = np.asarray(taps, float)
+    N = len(taps) - 1
+    A = np.eye(N, k=-1)
+    B = np.zeros((N, 1))
+    if N:
+        B[0, 0] = 1.0
+    return A, B, taps[1:].reshape(1, N), np.array([[taps[0]]])
 
 
 @dataclass(frozen=True)

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .absstab import Multiplier
+from .absstab import Multiplier, fir_matrices
 from .frequency import freq_resp, lft_matrices, one_blas_thread
 from .mu import mu_sweep
 from .mu.intervals import CoverageBudgetError, CoverageCheck, LFTData, bilinear, check_coverage
@@ -41,22 +41,11 @@ __all__ = ["RobustFDI", "fdi_system", "robust_fdi", "check_fdi", "multiplier_sys
 NU_GRID = np.tan(0.5 * np.concatenate([[0.0], np.geomspace(1e-4, 0.9999 * np.pi, 160)]))
 
 
-def _fir(taps) -> tuple:
-    """A causal FIR sum_j taps[j] z^-j (j = 0..N) as a discrete state space (a shift register)."""
-    taps = np.asarray(taps, float)
-    N = len(taps) - 1
-    A = np.eye(N, k=-1)
-    B = np.zeros((N, 1))
-    if N:
-        B[0, 0] = 1.0
-    return A, B, taps[1:].reshape(1, N), np.array([[taps[0]]])
-
-
 def multiplier_system(M: Multiplier) -> UncertainSystem:
     """M(z) = m0 - sum c_j z^-j - sum a_j z^+j as a continuous system in s = (z - 1)/(z + 1): its
     response at s = j tan(w/2) is M(e^jw) (the anticausal part: z^-j's image with s -> -s)."""
-    Ac, Bc, Cc, Dc = bilinear(*_fir(np.concatenate([[M.m0], -np.asarray(M.causal, float)])))
-    Aa, Ba, Ca, Da = bilinear(*_fir(np.concatenate([[0.0], -np.asarray(M.anticausal, float)])))
+    Ac, Bc, Cc, Dc = bilinear(*fir_matrices(np.concatenate([[M.m0], -np.asarray(M.causal, float)])))
+    Aa, Ba, Ca, Da = bilinear(*fir_matrices(np.concatenate([[0.0], -np.asarray(M.anticausal, float)])))
     n1, n2 = Ac.shape[0], Aa.shape[0]
     A = np.block([[Ac, np.zeros((n1, n2))], [np.zeros((n2, n1)), -Aa]])
     B = np.vstack([Bc, Ba])

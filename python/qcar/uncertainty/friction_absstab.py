@@ -25,7 +25,7 @@ import numpy as np
 
 from qcar.plant.linear import delayed_lag2, jacobian
 from qcar.plant.params import Params, ParamsError
-from qcar.robust.absstab import AbsStabResult, absolute_stability, l2_gain, linear_gain_limit
+from qcar.robust.absstab import AbsStabResult, absolute_stability, fir_matrices, l2_gain, linear_gain_limit
 
 __all__ = ["STEPS", "TEST_MASSES", "TEST_ORDER", "GriddedTest", "gridded_test", "friction_loop", "coulomb_slope", "friction_test", "FrictionVerdict", "certified_limit",
            "linear_limit", "added_damping_limit"]
@@ -92,12 +92,7 @@ def _shift(n: int, gain: float, dt: float):
     """y_k = gain u_{k-n} as a state-space system of n states (n >= 1)."""
     import control as ct
 
-    A = np.eye(n, k=-1)
-    B = np.zeros((n, 1))
-    B[0, 0] = 1.0
-    C = np.zeros((1, n))
-    C[0, -1] = gain
-    return ct.ss(A, B, C, [[0.0]], dt)
+    return ct.ss(*fir_matrices([0.0] * n + [gain]), dt)
 
 
 def _close(disc, n: int, R: float, dt: float):
