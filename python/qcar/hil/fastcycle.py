@@ -23,8 +23,8 @@ Python (the reference: tests/hil/test_fastcycle.py runs both and compares the fi
 """
 from __future__ import annotations
 
+import contextlib
 import math
-import signal
 import time
 
 import cantools
@@ -46,10 +46,6 @@ FRAMES = (("SYNC", ("SyncCounter",)),
           ("Drive_TPDO1", ("Statusword", "ActualForce", "FaultCode")),
           ("Drive_RPDO1", ("CommandCRC", "AliveCounter", "Controlword", "TargetForce")))
 HEARTBEAT_CYCLES = 100          # both nodes' heartbeat period (plant_node, controller_node)
-# The session's stop signals raise in the interpreter at the next bytecode after they arrive. A
-# call's ticks reach the nodes and the files only after the call returns, so the signals are held
-# (blocked, not lost) from the call to the end of its bookkeeping: a stop lands between ticks.
-_HELD_SIGNALS = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
 
 
 def _signal_layout(message, name: str) -> tuple:
@@ -190,11 +186,12 @@ class FastCycle:
         limit = self._limit(slot, n_slots)
         if limit < 1 or not self._steady():
             return 0
-        held = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD_SIGNALS)
-        try:
+        # A call's ticks reach the nodes and the files only after it returns: a stop signal
+        # waits for that (the session's handler raises at the end of the block), so the run
+        # stops between ticks.
+        signals = self.session._signals
+        with signals.held() if signals is not None else contextlib.nullcontext():
             return self._run(slot, limit)
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, held)   # a held stop signal raises now
 
     def _run(self, slot: int, limit: int) -> int:
         ok, command = self._pending_command()

@@ -23,6 +23,7 @@ during that sequence are recorded, not obeyed: they cannot cut it short.
 """
 from __future__ import annotations
 
+import contextlib
 import datetime
 import hashlib
 import math
@@ -89,6 +90,8 @@ class _StopSignals:
     def __init__(self):
         self.received: list[str] = []
         self._deferred = False
+        self._holding = False
+        self._pending = None              # a signal that arrived inside held()
         self._old = {}
 
     def __enter__(self):
@@ -107,12 +110,28 @@ class _StopSignals:
 
     def _handle(self, signum, frame):
         self.received.append(signal.Signals(signum).name)
-        if not self._deferred:
+        if self._holding:
+            self._pending = self._pending or signum
+        elif not self._deferred:
             self._deferred = True         # one Stopped: the next ones cannot interrupt the stop
             raise Stopped(signum)
 
     def defer(self) -> None:
         self._deferred = True
+
+    @contextlib.contextmanager
+    def held(self):
+        """A stop signal that arrives inside the block raises :class:`Stopped` at its end, not
+        in it: for work that must not be cut half way (the fast path's compiled ticks and the
+        bookkeeping that gives them to the nodes and the files)."""
+        self._holding, self._pending = True, None
+        try:
+            yield
+        finally:
+            self._holding = False
+        if self._pending is not None and not self._deferred:
+            self._deferred = True
+            raise Stopped(self._pending)
 
     def __exit__(self, *exc):
         for sig, old in self._old.items():
