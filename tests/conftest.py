@@ -1,8 +1,25 @@
 """The fixtures every test directory shares: the rig, a road, a HIL session factory. Shared
 helper functions are in helpers.py (importable from every test: this directory is on sys.path)."""
+import os
+
 import pytest
 
 import qcar
+
+
+@pytest.fixture(autouse=True)
+def _working_directory_kept():
+    """A test that leaves the process in another directory errors, naming itself, and the directory
+    is put back: otherwise each later test that opens a relative path fails, far from the cause."""
+    start = os.getcwd()
+    yield
+    try:
+        now = os.getcwd()
+    except FileNotFoundError:
+        now = "a directory since removed"
+    if now != start:
+        os.chdir(start)
+        pytest.fail(f"the test left the working directory at {now} (it started in {start})")
 
 
 @pytest.fixture(scope="session")

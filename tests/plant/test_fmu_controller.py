@@ -3,7 +3,10 @@ qcar compare, simulate and the HIL run exactly as the built-in velocity:R, and t
 uncertified."""
 from __future__ import annotations
 
+import ctypes
 import json
+import os
+import time
 import zipfile
 
 import numpy as np
@@ -43,6 +46,27 @@ def test_fmu_controller_in_compare_equals_the_built_in_one(vel_fmu):
             np.testing.assert_array_equal(a["z_C"], b["z_C"])
             np.testing.assert_array_equal(a["F_cmd"], b["F_cmd"])
 
+
+
+def test_runs_started_together_leave_the_working_directory_where_it_was(vel_fmu, monkeypatch):
+    """FMPy loads an FMU's library from inside its binaries folder and changes back; the batch's
+    two threads (four cases each) each make an instance per run. A load that takes 20 ms (a slow
+    disk) makes their loads overlap every time; without loading one at a time the process is left
+    in the binaries folder and every relative path after it breaks."""
+    import fmpy.fmi1
+
+    class SlowDisk:
+        def LoadLibrary(self, name):
+            time.sleep(0.02)                      # releases the GIL, as dlopen does
+            return ctypes.cdll.LoadLibrary(name)
+
+    monkeypatch.setattr(fmpy.fmi1, "cdll", SlowDisk())
+    start = os.getcwd()
+    monkeypatch.chdir(start)                      # restored after the test even when it fails
+    road = qcar.roads.parse_road_spec("iso8608:C", 0.1)
+    out = qcar.simulate_batch(qcar.Params.testrig(), [45.0] * 8, [str(vel_fmu)], [road], t_end=0.05, threads=2)
+    assert len(out) == 8 and np.all(out["stable"])
+    assert os.getcwd() == start
 
 def test_a_different_gain_is_seen(tmp_path, vel_fmu):
     """The comparison can fail: an FMU with another gain gives another run."""

@@ -23,6 +23,12 @@ __all__ = ["FmuControllerError", "FmuModel", "SENSOR_INPUTS"]
 
 SENSOR_INPUTS = ("z_C_ddot", "phi", "z_C_dot")
 
+# FMPy changes the process's working directory while it loads an FMU's library (so that the
+# library finds its neighbours) and then changes it back to the one it found. The batch makes one
+# instance per run from its C++ threads; two loads at once leave the process in the FMU's binaries
+# folder, so loads are taken one at a time.
+_LOADING = threading.Lock()
+
 
 class FmuControllerError(ValueError):
     """An FMU qcar cannot run as a controller; the message names the file and the problem."""
@@ -105,8 +111,10 @@ class FmuRuntime:
         _, FMU2Slave = _fmpy()
         self.model, self.Ts = model, float(Ts)
         md = model.description
-        self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=model.unpacked(),
-                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName="qcar_controller")
+        unpacked = model.unpacked()
+        with _LOADING:
+            self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=unpacked,
+                                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="qcar_controller")
         self._fmu.instantiate()
         self._vr_in = [vr for _, vr in model.inputs]
         self._idx_in = [i for i, _ in model.inputs]
