@@ -141,6 +141,21 @@ def test_wcgain_against_brute_force():
     assert abs(r.worst["g"] - 1.0) == pytest.approx(0.5, abs=0.02)
 
 
+def test_robstab_of_uncertainty_in_no_loop_is_an_infinite_margin_exactly():
+    """d * G: the uncertainty only scales the output, so no value of it moves a pole (M11 = 0)."""
+    d = ureal("d", 1.0, percent=20)
+    G = ct.tf([1.0], [1.0, 1.0])
+    for sys in (d * G, d * ct.c2d(G, 0.01)):
+        r = robstab(sys)
+        assert r.lower == r.upper == float("inf") and r.nominally_stable and r.destabilizing == {}
+        assert "no loop" in r.guarantee
+    looped = feedback(d * G, 1)                   # the same atom inside a loop is analysed as before
+    r = robstab(looped)
+    assert np.isfinite(r.lower) and r.guarantee == "whole frequency axis"
+    unstable = d * ct.tf([1.0], [1.0, -1.0])
+    assert robstab(unstable).lower == 0.0 and not robstab(unstable).nominally_stable
+
+
 def test_bad_input():
     with pytest.raises(UncertainError, match="no uncertainty"):
         robstab(np.eye(1))

@@ -21,7 +21,10 @@ from .proof import DEFAULT_BUDGET, TwoBounds, check_budget, cover_m11, cover_ske
 from .skew import skew_solver
 from .uncertain import UncertainError
 
-__all__ = ["robstab", "RobStabResult"]
+__all__ = ["robstab", "RobStabResult", "NO_LOOP"]
+
+# robstab's guarantee when the uncertainty enters no feedback loop: the margin is infinite, exactly
+NO_LOOP = "exact: the uncertainty is in no loop (M11 = 0)"
 
 
 @dataclass
@@ -34,7 +37,7 @@ class RobStabResult(TwoBounds):
     max_real_pole: float  # largest real part of the poles at `destabilizing`
     nominally_stable: bool
     sweep: object = field(repr=False, default=None)
-    guarantee: str = "grid points only"  # or "whole frequency axis" (lower is proved on [0, inf])
+    guarantee: str = "grid points only"  # or "whole frequency axis" (lower is proved on [0, inf]), or NO_LOOP
     coverage: object = field(repr=False, default=None)  # the intervals and scalings (check_certificate)
     work: object = field(repr=False, default=None)  # the proof's CoverWork: budget, points, levels, time
 
@@ -68,6 +71,9 @@ def robstab(sys, omega=None, *, fixed=(), tol=1e-6, progress=None, guarantee=Tru
     if not is_stable(A, dt):
         return RobStabResult(0.0, 0.0, float("nan"), {}, True, max_growth(A, dt), False)
     B1, C1, D11 = B[:, :nw], C[:nz], D[:nz, :nw]
+    if _in_no_loop(A, B1, C1, D11):  # M11 = 0: no size of uncertainty moves a pole
+        return RobStabResult(float("inf"), float("inf"), float("nan"), {}, False, float("nan"), True,
+                             guarantee=NO_LOOP)
     resp = lambda w: freq_resp(A, B1, C1, D11, w, dt)
     grid = default_grid(A, dt) if omega is None else np.asarray(omega, float)
     fixed_mask = [n in fixed for n in names]
@@ -108,6 +114,20 @@ def robstab(sys, omega=None, *, fixed=(), tol=1e-6, progress=None, guarantee=Tru
         verified, growth = verify_destabilising(sys, destab, dt, tol * (1 + wl))
         destab = public_values(destab, atoms, dynamic_values)
     return RobStabResult(lower, upper, wl, destab, verified, growth, True, sw, kind, coverage, work)
+
+
+def _in_no_loop(A, B1, C1, D11) -> bool:
+    """M11(s) = D11 + C1 (sI - A)^-1 B1 is identically zero: D11 = 0 and every Markov parameter
+    C1 A^k B1 (k < n, enough by Cayley-Hamilton) is exactly zero, as when the uncertainty only
+    scales an output (``ureal * tf``). Exact zeros only: a tiny but nonzero M11 is analysed."""
+    if D11.any():
+        return False
+    X = B1
+    for _ in range(A.shape[0]):
+        if (C1 @ X).any():
+            return False
+        X = A @ X
+    return True
 
 
 def _peaks(sw, resp, D11, blk, grid, dt):
