@@ -135,23 +135,39 @@ def test_what_the_fast_path_does_not_do_stays_in_python(make_session, kw, why):
     assert why in fastcycle.unavailable(session)
 
 
-def test_a_stop_signal_during_the_cpp_cycle_loses_no_tick(make_session):
+def test_a_stop_signal_during_the_cpp_cycle_loses_no_tick(make_session, monkeypatch):
     """SIGINT arriving while C++ runs a call's ticks (where a fast run spends its time) stops the
     run between ticks with every tick the plant made logged: the plant's CSV has a row per tick
-    the node counted, bus.log a line per frame counted, and the plant's own clock agrees."""
+    the node counted, bus.log a line per frame counted, and the plant's own clock agrees. The
+    signal is a real one, sent as the third C++ call returns and before its ticks reach the nodes
+    and the files: the window a handler raising at once would lose a call's ticks in (a wall-clock
+    timer could fire before the fast path starts or after the run ends on another machine)."""
     import os
     import signal
-    import threading
 
+    class SignalAsCallReturns:
+        def __init__(self, cycle):
+            self.cycle, self.calls = cycle, 0
+
+        def run(self, *args):
+            out = self.cycle.run(*args)
+            self.calls += 1
+            if self.calls == 3:
+                os.kill(os.getpid(), signal.SIGINT)
+            return out
+
+    made = fastcycle.FastCycle.__init__
+
+    def init(self, *args, **kw):
+        made(self, *args, **kw)
+        self._cycle = SignalAsCallReturns(self._cycle)
+
+    monkeypatch.setattr(fastcycle.FastCycle, "__init__", init)
     road = qcar.roads.parse_road_spec("iso8608:C", duration=61.0, seed=1)
     session = make_session(fast_cycle=True, duration=60.0, road=road)
-    timer = threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT))
-    timer.start()
-    try:
-        summary = session.run()
-    finally:
-        timer.cancel()
+    summary = session.run()
     assert summary["ended"] == "interrupted" and summary["fast_cycle_ticks"] > 0
+    assert summary["plant"]["ticks"] < 60_000
     rows = (session.log_dir / "signals_plant.csv").read_text().splitlines()[1:]
     assert len(rows) == summary["plant"]["ticks"]
     assert len((session.log_dir / "bus.log").read_text().splitlines()) == summary["bus_frames_logged"]

@@ -145,15 +145,31 @@ def test_where_the_lmi_does_not_converge_bfgs_decides():
     assert certified(M, [[-1, 0]], res)
 
 
-def test_rotated_frame_scalings_that_are_not_positive_definite_are_not_returned(monkeypatch):
-    """T^H T of an ill-conditioned rotated frame need not be positive definite in floating point:
-    on the paper LFR with 40 % strut and 20 % input uncertainty (R = -3000), the interval proof's
-    stack of gap midpoints at 8e3..3e5 rad/s, stopped at its target, gives such D (eigenvalues
-    -1e-3 .. 5e14) in the rotated frame.  They are caught on M (_certified) and the bound comes
-    from Osborne's frame, where it certifies (without the positive-definiteness check the interval
-    proof of that case did not converge).  (Known, as before this check: where the optimiser's
-    own T is that ill-conditioned in Osborne's frame, here at 3.4e5 rad/s, the returned D is not
-    positive definite either; the interval proof gives such a point no interval and places others.)"""
+def test_scalings_that_are_not_positive_definite_certify_nothing(monkeypatch):
+    """The inequality alone can hold with an indefinite D: M = diag(0.5, 2) with two complex
+    scalar blocks has mu = 2, yet D = diag(1, -1) gives M^H D M - 1^2 D = diag(-0.75, -3) <= 0,
+    a false claim mu <= 1. The positive-definiteness check is what refuses it (it does not
+    matter how an optimiser came to such a D: an ill-conditioned frame's T^H T in floating point
+    is one way)."""
+    M = np.diag([0.5, 2.0]).astype(complex)
+    st = BlockStructure([[1, 0], [1, 0]])
+    D, G = np.diag([1.0, -1.0]).astype(complex), np.zeros((2, 2), complex)
+    assert mussv(M, [[1, 0], [1, 0]]).lower == pytest.approx(2.0)
+    assert not upper_mod._certified(M, st, 1.0, D, D, G, pattern=False)
+    assert not upper_mod._certified(M, st, 1.0, D, D, G)                 # (the public check's path)
+    with monkeypatch.context() as m:                                     # the inequality alone passes it
+        m.setattr(upper_mod, "_positive_definite", lambda *Ds: True)
+        assert upper_mod._certified(M, st, 1.0, D, D, G, pattern=False)
+
+
+def test_rotated_frame_scalings_on_the_paper_lfr_certify_the_bound():
+    """On the paper LFR with 40 % strut and 20 % input uncertainty (R = -3000) the interval
+    proof's stack of gap midpoints at 8e3..3e5 rad/s, stopped at its target, is where rotated
+    frames are ill-conditioned (T^H T with eigenvalues -1e-3 .. 5e14 on some CPUs' kernels): every
+    bound returned certifies on M, because scalings that are not positive definite are dropped
+    for Osborne's frame.  (Known: where the optimiser's own T is that ill-conditioned in Osborne's
+    frame, here at 3.4e5 rad/s, the returned D may not be positive definite either; the interval
+    proof gives such a point no interval and places others.)"""
     from qcar.robust.mu.intervals import LFTData
 
     p = qcar.Params.testrig()
@@ -164,21 +180,9 @@ def test_rotated_frame_scalings_that_are_not_positive_definite_are_not_returned(
           28549.130745281323, 49127.25415811206, 67634.7943947767, 94269.92992699813, 113320.32831819021,
           145230.3684925332, 213575.25260870054, 283772.8781066964, 344529.9519631226]
     Ms = LFTData(A, B[:, :nw], C[:nz], D[:nz, :nw]).responses(ws)
-
-    def uncertified(res):
-        return [k for k in range(len(Ms))
-                if not check_upper_bound(Ms[k], blk, res.upper[k] * (1 + 1e-9) + 1e-14,
-                                         type(res.scalings)(res.scalings.D_l[k], res.scalings.D_r[k],
-                                                            res.scalings.G[k]))[0]]
-
-    def run():
-        return mussv(Ms, blk, lower=False, engine="cpp", target=0.7286491263083564)
-
-    checked = uncertified(run())
-    with monkeypatch.context() as m:  # (the check is what catches them: without it they are returned)
-        m.setattr(upper_mod, "_positive_definite", lambda *Ds: True)
-        unchecked = run()
-    not_pd = [k for k in range(len(Ms)) if np.linalg.eigvalsh(unchecked.scalings.D_l[k])[0] <= 0]
-    caught = [k for k in not_pd if k not in checked]
-    assert caught, (not_pd, checked)
-    assert len(checked) <= 1  # (the Osborne-frame case of the docstring)
+    res = mussv(Ms, blk, lower=False, engine="cpp", target=0.7286491263083564)
+    uncertified = [k for k in range(len(Ms))
+                   if not check_upper_bound(Ms[k], blk, res.upper[k] * (1 + 1e-9) + 1e-14,
+                                            type(res.scalings)(res.scalings.D_l[k], res.scalings.D_r[k],
+                                                               res.scalings.G[k]))[0]]
+    assert len(uncertified) <= 1, uncertified  # (the Osborne-frame case of the docstring)
