@@ -68,6 +68,29 @@ def test_runs_started_together_leave_the_working_directory_where_it_was(vel_fmu,
     assert len(out) == 8 and np.all(out["stable"])
     assert os.getcwd() == start
 
+
+def test_a_library_that_does_not_load_is_an_error_naming_the_fmu_and_the_directory_stays(vel_fmu, tmp_path,
+                                                                                          monkeypatch):
+    """An FMU whose binary does not load (built for a newer C library, or damaged): FMPy raises
+    a bare Exception from inside the binaries folder it changed to; qcar names the file and the
+    process stays where it was."""
+    from qcar.plant.fmu_controller import FmuControllerError, FmuModel
+
+    bad = tmp_path / "damaged.fmu"
+    with zipfile.ZipFile(vel_fmu) as zin, zipfile.ZipFile(bad, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            zout.writestr(item, b"\x7fELF not a library" if item.filename.endswith(".so") else data)
+    start = os.getcwd()
+    monkeypatch.chdir(start)
+    with pytest.raises(FmuControllerError, match=r"damaged\.fmu: its linux64 library does not load"):
+        FmuModel(bad).runtime(1e-3)
+    assert os.getcwd() == start
+    road = qcar.roads.parse_road_spec("iso8608:C", 0.1)
+    with pytest.raises(FmuControllerError, match="does not load"):
+        qcar.simulate_batch(qcar.Params.testrig(), [45.0], [str(bad)], [road], t_end=0.05)
+    assert os.getcwd() == start
+
 def test_a_different_gain_is_seen(tmp_path, vel_fmu):
     """The comparison can fail: an FMU with another gain gives another run."""
     other = fmu.export_velocity(-2000.0, tmp_path / "v2.fmu")

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import atexit
 import math
+import os
 import shutil
 import threading
 from pathlib import Path
@@ -24,9 +25,10 @@ __all__ = ["FmuControllerError", "FmuModel", "SENSOR_INPUTS"]
 SENSOR_INPUTS = ("z_C_ddot", "phi", "z_C_dot")
 
 # FMPy changes the process's working directory while it loads an FMU's library (so that the
-# library finds its neighbours) and then changes it back to the one it found. The batch makes one
-# instance per run from its C++ threads; two loads at once leave the process in the FMU's binaries
-# folder, so loads are taken one at a time.
+# library finds its neighbours) and changes it back to the one it found, but only when the load
+# succeeds. The batch makes one instance per run from its C++ threads; two loads at once leave the
+# process in the FMU's binaries folder, so loads are taken one at a time, and the directory is put
+# back here whatever the load did.
 _LOADING = threading.Lock()
 
 
@@ -113,8 +115,14 @@ class FmuRuntime:
         md = model.description
         unpacked = model.unpacked()
         with _LOADING:
-            self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=unpacked,
-                                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="qcar_controller")
+            cwd = os.getcwd()
+            try:
+                self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=unpacked,
+                                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName="qcar_controller")
+            except Exception as exc:  # FMPy raises plain exceptions for a library that does not load
+                raise FmuControllerError(f"controller {model.path}: its linux64 library does not load ({exc})") from None
+            finally:
+                os.chdir(cwd)
         self._fmu.instantiate()
         self._vr_in = [vr for _, vr in model.inputs]
         self._idx_in = [i for i, _ in model.inputs]
