@@ -1,7 +1,9 @@
 """Bus specs, the python-can-remote bus, and the log writers (read back by independent readers)."""
 import json
+import socket
 import subprocess
 import sys
+import threading
 
 import can
 import numpy as np
@@ -60,6 +62,61 @@ def test_remote_server_carries_frames_between_clients():
             a.shutdown()
             b.shutdown()
 
+
+
+def test_two_servers_in_one_process_carry_only_their_own_frames():
+    with RemoteServer() as one, RemoteServer() as other:
+        a, b = parse_bus_spec(one.spec).open(), parse_bus_spec(other.spec).open()
+        try:
+            a.send(Protocol().encode_command(3, 0x0F, 12.5))
+            assert b.recv(1.0) is None
+        finally:
+            a.shutdown()
+            b.shutdown()
+
+
+def test_a_stopped_server_ends_its_open_connections():
+    """A client still connected when its server stops: the connection's thread that forwards the
+    virtual bus's frames to it ends (it would carry frames into whatever runs next)."""
+    def forwarding():
+        return [t for t in threading.enumerate()
+                if getattr(getattr(t, "_target", None), "__name__", "") == "_send_to_client"]
+
+    server = RemoteServer().start()
+    bus = parse_bus_spec(server.spec).open()
+    try:
+        mine = [t for t in forwarding() if t.is_alive()]
+        assert len(mine) >= 1
+        server.stop()
+        for t in mine:
+            t.join(5)
+        assert not any(t.is_alive() for t in mine)
+    finally:
+        bus.shutdown()
+
+
+def test_remote_buses_opened_at_once_leave_the_default_socket_timeout():
+    """The client's connect is bounded through the process's default socket timeout, set and put
+    back around it: opens from two threads at once must not put back each other's value."""
+    before = socket.getdefaulttimeout()
+    with RemoteServer() as server:
+        spec = parse_bus_spec(server.spec)
+        start, opened = threading.Barrier(2), []
+
+        def open_some():
+            start.wait()
+            for _ in range(8):
+                opened.append(spec.open())
+
+        workers = [threading.Thread(target=open_some) for _ in range(2)]
+        for w in workers:
+            w.start()
+        for w in workers:
+            w.join(60)
+        for bus in opened:
+            bus.shutdown()
+    assert len(opened) == 16
+    assert socket.getdefaulttimeout() == before
 
 def test_bus_log_is_candump_readable_by_python_can_and_cantools(tmp_path):
     proto = Protocol()

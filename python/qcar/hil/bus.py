@@ -80,18 +80,22 @@ class BusSpec:
             raise BusSpecError(f"--bus {self.text!r}: cannot open the bus: {exc}{hint}") from exc
 
 
+_DEFAULT_TIMEOUT = threading.Lock()
+
+
 def _open_remote(url: str) -> can.BusABC:
     """A python-can-remote client, its connect and handshake bounded by CONNECT_TIMEOUT.
 
     The client (an http.client connection and a websocket handshake) takes the default socket
     timeout, which is "none": a listener that accepts but never answers would hang the run.
     """
-    previous = socket.getdefaulttimeout()
-    socket.setdefaulttimeout(CONNECT_TIMEOUT)
-    try:
-        bus = can.Bus(interface="remote", channel=url)
-    finally:
-        socket.setdefaulttimeout(previous)
+    with _DEFAULT_TIMEOUT:   # (process-wide: two opens at once would each restore the other's value)
+        previous = socket.getdefaulttimeout()
+        socket.setdefaulttimeout(CONNECT_TIMEOUT)
+        try:
+            bus = can.Bus(interface="remote", channel=url)
+        finally:
+            socket.setdefaulttimeout(previous)
     bus.socket.settimeout(None)        # connected: the run's own timeouts take over
     return bus
 
@@ -126,9 +130,12 @@ class RemoteServer:
     Use as a context manager; ``port=0`` picks a free port (see :attr:`url`).
     """
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 0, channel: str = "qcar-remote"):
+    def __init__(self, host: str = "127.0.0.1", port: int = 0, channel: str | None = None):
         from can_remote import RemoteServer as _Server  # optional dependency of the bus layer
 
+        # A private virtual channel unless one is named: two servers in one process must not
+        # carry each other's frames.
+        channel = channel or f"qcar-remote-{os.getpid()}-{next(_private_channels)}"
         self._server = _Server(host, port, interface="virtual", channel=channel)
         self.host, self.port = host, self._server.server_port
         self._thread = threading.Thread(target=self._server.serve_forever,
@@ -150,6 +157,14 @@ class RemoteServer:
     def stop(self) -> None:
         self._server.shutdown()
         self._server.server_close()
+        # Connections still open keep a handler thread each, forwarding the virtual bus's frames:
+        # they are told to close and to stop forwarding.
+        for client in list(self._server.clients):
+            client.running = False
+            try:
+                client.close()
+            except OSError:   # (the client already went)
+                pass
         self._thread.join(5)
 
     def __enter__(self) -> "RemoteServer":
