@@ -22,6 +22,8 @@ A certificate is evidence, not a ticket. It holds *claims* and an Ed25519 signat
   ramp (qcar.plant.run.SafetyLimits: the analysis assumes the drive stops within them);
 * ``result``: the μ bounds and the verdict;
 * ``proof``: why the verdict holds between the grid frequencies too (qcar.certificate.proof);
+  with ``--friction absstab`` also ``proof.friction``, the friction's absolute-stability test as
+  proved (its multiplier and its two covers), which the verification checks instead of re-running it;
 * ``created`` and (optional) ``valid_until``: ISO 8601 times with a zone; a certificate without
   ``valid_until`` is bounded by the rig's maximum age only (qcar.certificate.policy);
 * (optional) ``evidence``: a campaign's verdict of the same controller on the nonlinear rig
@@ -42,7 +44,7 @@ __all__ = ["CertificateError", "FORMAT", "MAX_CERT_BYTES", "MAX_KEY_BYTES", "MAX
            "canonical", "claims_digest", "as_controller", "controller_digest", "controller_claims", "omega_range",
            "sample_time_mismatch", "design_point_mismatch", "check_time", "check_number", "check_integer",
            "check_text", "check_mass_range", "check_table", "proof_shapes", "check_schema", "load",
-           "EVIDENCE_METHOD", "GOOD_VERDICTS", "BAD_VERDICTS", "VERDICTS", "check_evidence_schema"]
+           "FRICTION_PROOF_METHOD", "EVIDENCE_METHOD", "GOOD_VERDICTS", "BAD_VERDICTS", "VERDICTS", "check_evidence_schema"]
 
 
 FORMAT = "qcar-mu-certificate/3"
@@ -249,30 +251,71 @@ def proof_shapes(n: int, rows: int, cols: int) -> dict:
             "G": ("<c16", (n, cols, rows))}
 
 
-def _check_proof_schema(proof, robustly_stable: bool) -> None:
-    import numpy as np
+# claims.proof.friction: the absolute-stability test's proof (qcar.uncertainty.check_covered re-checks it)
+FRICTION_PROOF_METHOD = ("qcar.uncertainty.check_covered: a Zames-Falb multiplier, its frequency condition's "
+                         "skew-mu cover and the friction loop's robstab cover")
+MAX_TAPS = 64
 
+
+def _check_proof_schema(proof, robustly_stable: bool) -> None:
     if proof is None:
         if robustly_stable:
             raise CertificateError("claims.proof: missing; a robustly stable claim must carry the "
                                    "proof (re-run `qcar certify`)")
         return
+    friction = {"friction"} if isinstance(proof, dict) and "friction" in proof else set()
+    _check_cover_schema(proof, "claims.proof", friction)
+    if friction:
+        _check_friction_proof_schema(proof["friction"])
+
+
+def _check_cover_schema(proof, where: str, extra: set = frozenset()) -> dict:
+    """A frequency-interval cover as :func:`qcar.certificate.proof.proof_claims` writes it (with the
+    entries ``extra`` besides): every array's base64 length from n_intervals, rows and cols."""
+    import numpy as np
+
     shapes = proof_shapes(0, 0, 0)
-    proof = check_table(proof, "claims.proof", {"method", "mu_upper", "dt", "n_intervals", "rows", "cols"}
-                   | set(shapes))
+    proof = check_table(proof, where, {"method", "mu_upper", "dt", "n_intervals", "rows", "cols"}
+                        | set(shapes) | set(extra))
     if proof["method"] != PROOF_METHOD:
-        raise CertificateError(f"claims.proof.method {proof['method']!r}: this qcar checks {PROOF_METHOD!r}")
-    check_number(proof["mu_upper"], "claims.proof.mu_upper", 0.0, 1e12)
-    check_number(proof["dt"], "claims.proof.dt", 0.0, 1.0)
-    n = check_integer(proof["n_intervals"], "claims.proof.n_intervals", 1, MAX_INTERVALS)
-    rows = check_integer(proof["rows"], "claims.proof.rows", 1, MAX_CHANNELS)
-    cols = check_integer(proof["cols"], "claims.proof.cols", 1, MAX_CHANNELS)
+        raise CertificateError(f"{where}.method {proof['method']!r}: this qcar checks {PROOF_METHOD!r}")
+    check_number(proof["mu_upper"], f"{where}.mu_upper", 0.0, 1e12)
+    check_number(proof["dt"], f"{where}.dt", 0.0, 1.0)
+    n = check_integer(proof["n_intervals"], f"{where}.n_intervals", 1, MAX_INTERVALS)
+    rows = check_integer(proof["rows"], f"{where}.rows", 1, MAX_CHANNELS)
+    cols = check_integer(proof["cols"], f"{where}.cols", 1, MAX_CHANNELS)
     for name, (dtype, shape) in proof_shapes(n, rows, cols).items():
         nbytes = int(np.prod(shape)) * np.dtype(dtype).itemsize
         v = proof[name]
         if not isinstance(v, str) or len(v) != 4 * -(-nbytes // 3):
-            raise CertificateError(f"claims.proof.{name}: must be base64 of {nbytes} bytes "
+            raise CertificateError(f"{where}.{name}: must be base64 of {nbytes} bytes "
                                    f"({dtype} {shape})")
+    return proof
+
+
+def _check_friction_proof_schema(fp) -> None:
+    """claims.proof.friction: the multiplier (m0 and its taps), the frequency condition's cover
+    with its level and fixed blocks, the friction loop's robust-stability cover with its margin."""
+    where = "claims.proof.friction"
+    fp = check_table(fp, where, {"method", "multiplier", "frequency_condition", "stability"})
+    if fp["method"] != FRICTION_PROOF_METHOD:
+        raise CertificateError(f"{where}.method {fp['method']!r}: this qcar checks {FRICTION_PROOF_METHOD!r}")
+    m = check_table(fp["multiplier"], f"{where}.multiplier", {"m0", "causal", "anticausal"})
+    check_number(m["m0"], f"{where}.multiplier.m0", 0.0, 1e12)
+    for side in ("causal", "anticausal"):
+        taps = m[side]
+        if not (isinstance(taps, list) and len(taps) <= MAX_TAPS):
+            raise CertificateError(f"{where}.multiplier.{side}: must be a list of at most {MAX_TAPS} numbers")
+        for j, c in enumerate(taps):
+            check_number(c, f"{where}.multiplier.{side}[{j}]", -1e12, 1e12)
+    fc = _check_cover_schema(fp["frequency_condition"], f"{where}.frequency_condition", {"level", "fixed"})
+    check_number(fc["level"], f"{where}.frequency_condition.level", 0.0, 1.0)
+    fixed = fc["fixed"]
+    if not (isinstance(fixed, list) and 1 <= len(fixed) <= MAX_CHANNELS and all(isinstance(x, bool) for x in fixed)):
+        raise CertificateError(f"{where}.frequency_condition.fixed: must be a list of 1..{MAX_CHANNELS} "
+                               "true/false (one per uncertainty block)")
+    st = _check_cover_schema(fp["stability"], f"{where}.stability", {"margin"})
+    check_number(st["margin"], f"{where}.stability.margin", 0.0, 1e12)
 
 
 def check_schema(cert, where: str) -> dict:

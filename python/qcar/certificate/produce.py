@@ -29,7 +29,7 @@ from .claims import (
 from .evidence import evidence_refusals
 from .keys import sign
 from .policy import Policy, uncertainty_refusals
-from .proof import claims_plant, proof_claims, verify_proof
+from .proof import claims_plant, friction_proof_claims, proof_claims, verify_proof
 
 __all__ = ["analyse", "certify", "save", "VALID_DAYS", "MAX_VALID_DAYS"]
 
@@ -40,7 +40,8 @@ MAX_VALID_DAYS = 36500.0
 def analyse(p, controller, spec: U.UncertaintySpec, Ts: float, freqs: int) -> tuple[dict, dict | None]:
     """The robust-stability analysis the claims describe, over the uncertainty ``spec`` at sample
     time ``Ts``: (claims.result, claims.proof). The proof is robstab's cover of the whole frequency
-    axis (unit circle) by intervals with their D-G scalings; None when μ is not below 1.
+    axis (unit circle) by intervals with their D-G scalings, and with the covered friction test its
+    proof as ``proof.friction`` (the test's own run, signed as computed); None when μ is not below 1.
     CertificateError when μ < 1 only at the grid points (the cover did not close)."""
     ctrl = as_controller(controller)
     spec = _spec(spec).check(p)
@@ -61,7 +62,11 @@ def analyse(p, controller, spec: U.UncertaintySpec, Ts: float, freqs: int) -> tu
         raise CertificateError(f"μ upper peak {a.mu_upper_peak:.4g} < 1 holds at the {freqs} grid "
                                f"frequencies only (guarantee: {res.guarantee}); not certified: try "
                                "more --freqs")
-    return result, proof_claims(res.coverage)
+    proof = proof_claims(res.coverage)
+    test = a.friction_test
+    if spec.friction_test == "zames-falb-covered" and test is not None and test.stable:
+        proof["friction"] = friction_proof_claims(test)
+    return result, proof
 
 
 def _spec(uncertainty) -> U.UncertaintySpec:
@@ -116,7 +121,7 @@ def certify(p, rig_source: str, controller, uncertainty, Ts: float, freqs: int, 
                                 "this rig's gate would refuse the certificate: ") + "; ".join(why))
     claims["result"], claims["proof"] = analyse(p, ctrl, spec, float(Ts), int(freqs))
     if claims["proof"] is not None:
-        verify_proof(claims, p, ctrl)       # what the gate will check, checked before signing
+        verify_proof(claims, p, ctrl)       # what the gate will check (no friction LMI), checked before signing
     cert = sign(claims, key)
     check_schema(json.loads(json.dumps(cert)), "the certificate to sign")   # as the gate will read it
     return cert

@@ -4,7 +4,11 @@ The proof is robstab's cover of the whole frequency axis (the unit circle for a 
 controller) by intervals, each with the D-G scalings that prove its μ bound (:func:`proof_claims`).
 :func:`verify_proof` checks the stored scalings on the closed loop rebuilt from the claims by
 ``qcar.robust.check_certificate``, with no optimisation, so the gate trusts neither the
-producer's numbers nor its optimiser.
+producer's numbers nor its optimiser. With ``--friction absstab`` the claims also carry the
+friction's absolute-stability test as proved (``proof.friction``, :func:`friction_proof_claims`:
+the Zames-Falb multiplier, its frequency condition's skew-mu cover and the friction loop's robstab
+cover, each cover in the same encoding), checked by ``qcar.uncertainty.check_covered`` with no LMI
+and no cover search.
 """
 from __future__ import annotations
 
@@ -13,6 +17,7 @@ import base64
 from qcar import uncertainty as U
 
 from .claims import (
+    FRICTION_PROOF_METHOD,
     LOOP_DELAY,
     PROOF_METHOD,
     SAMPLED_DATA_LOOP,
@@ -24,7 +29,7 @@ from .claims import (
     rig_digest,
 )
 
-__all__ = ["proof_claims", "proof_coverage", "verify_proof", "claims_spec", "claims_plant", "claims_loop"]
+__all__ = ["proof_claims", "proof_coverage", "friction_proof_claims", "friction_proof", "verify_proof", "claims_spec", "claims_plant", "claims_loop"]
 
 
 def claims_spec(p, uncertainty: dict) -> U.UncertaintySpec:
@@ -69,9 +74,10 @@ def proof_claims(coverage) -> dict:
     return out
 
 
-def proof_coverage(proof):
-    """The Coverage that claims.proof describes (its schema checked), every number finite
-    (omega may be +inf: the tail interval)."""
+def proof_coverage(proof, where: str = "claims.proof", **fields):
+    """The Coverage that claims.proof (or the cover at ``where``) describes, its schema checked,
+    every number finite (omega may be +inf: the tail interval); ``fields``: the Coverage's other
+    fields (a skew cover's ``fixed`` and ``skew``)."""
     import numpy as np
 
     from qcar.robust.mu.intervals import Coverage, Interval
@@ -82,13 +88,45 @@ def proof_coverage(proof):
             raw = base64.b64decode(proof[name], validate=True)
             a[name] = np.frombuffer(raw, dtype=dtype).reshape(shape)
         except ValueError:
-            raise CertificateError(f"claims.proof.{name}: not base64 of {dtype} {shape}") from None
+            raise CertificateError(f"{where}.{name}: not base64 of {dtype} {shape}") from None
         finite = np.isfinite(a[name]) | ((a[name] == np.inf) if name == "omega" else False)
         if not finite.all():
-            raise CertificateError(f"claims.proof.{name}: holds a value that is not a finite number")
+            raise CertificateError(f"{where}.{name}: holds a value that is not a finite number")
     intervals = [Interval(float(w), float(r), float(b), Dl, Dr, G) for w, r, b, Dl, Dr, G in
                  zip(a["omega"], a["radius"], a["beta"], a["D_l"], a["D_r"], a["G"])]
-    return Coverage(upper=float(proof["mu_upper"]), intervals=intervals, dt=float(proof["dt"]))
+    return Coverage(upper=float(proof["mu_upper"]), intervals=intervals, dt=float(proof["dt"]), **fields)
+
+
+def friction_proof_claims(test) -> dict:
+    """claims.proof.friction of a proved covered friction test (qcar.uncertainty.friction_cover's
+    CoveredTest): the multiplier, the frequency condition's cover (its level g and fixed blocks)
+    and the friction loop's robstab cover (its margin), the covers as :func:`proof_claims`."""
+    M, cov, st = test.multiplier, test.fdi.coverage, test.stability
+    return {"method": FRICTION_PROOF_METHOD,
+            "multiplier": {"m0": float(M.m0), "causal": [float(c) for c in M.causal],
+                           "anticausal": [float(c) for c in M.anticausal]},
+            "frequency_condition": {**proof_claims(cov), "level": float(cov.skew),
+                                    "fixed": [bool(x) for x in cov.fixed]},
+            "stability": {**proof_claims(st.coverage), "margin": float(st.lower)}}
+
+
+def friction_proof(fp) -> tuple:
+    """(multiplier, frequency-condition cover, robstab result) of claims.proof.friction, as
+    qcar.uncertainty.check_covered takes them."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from qcar.robust.absstab import Multiplier
+
+    where = "claims.proof.friction"
+    m = fp["multiplier"]
+    M = Multiplier(float(m["m0"]), np.array(m["causal"], float), np.array(m["anticausal"], float))
+    fc = fp["frequency_condition"]
+    fdi = proof_coverage(fc, f"{where}.frequency_condition", fixed=tuple(fc["fixed"]), skew=float(fc["level"]))
+    st = fp["stability"]
+    stability = SimpleNamespace(coverage=proof_coverage(st, f"{where}.stability"), lower=float(st["margin"]))
+    return M, fdi, stability
 
 
 _VERIFIED: dict[bytes, dict] = {}   # what was verified -> its outcome, for this process
@@ -104,6 +142,10 @@ def verify_proof(claims: dict, params, controller=None) -> dict:
     frequency axis (the unit circle for a state-space controller), and the claimed μ peak is no
     smaller than the largest bound proved. The claims name a state-space controller by its digest
     only, so ``controller`` (the one that will run) must be given for that kind and match it.
+    The friction model's checks follow (qcar.uncertainty.friction_problems): a stored
+    ``proof.friction`` is checked on the friction loop rebuilt from the rig and the claims; a
+    certificate without one (a gridded test, or made before the proof was stored) has its test
+    run again.
     """
     from types import SimpleNamespace
 
@@ -134,9 +176,11 @@ def verify_proof(claims: dict, params, controller=None) -> dict:
     if chk.upper > claimed * (1 + 1e-9):
         raise CertificateError(f"the stored proof proves μ <= {chk.upper:.6g}, above the claimed "
                                f"{claimed}: the claims do not hold")
-    # the friction model's other checks, re-done: the stuck strut, and the absolute-stability test's
-    # LMIs solved again (numpy-verified) when the claims name it
-    problems = U.friction_problems(params, claims_spec(params, claims["uncertainty"]), controller)
+    # the friction model's other checks: the stuck strut re-done, and the absolute-stability test's
+    # stored proof checked (no LMI), or, for a certificate without one, the test run again
+    stored = claims["proof"].get("friction")
+    problems = U.friction_problems(params, claims_spec(params, claims["uncertainty"]), controller,
+                                   None if stored is None else friction_proof(stored))
     if problems:
         raise CertificateError(f"{problems[0]}: not proved")
     _VERIFIED[key] = {"mu_upper": chk.upper, "n_intervals": chk.n_intervals}

@@ -169,20 +169,28 @@ def _friction_test(p, spec, gain, progress):
     return gridded_test(p, spec.m_range, float(gain), progress=progress)
 
 
-def friction_problems(p: Params, spec: UncertaintySpec, ctrl) -> list[str]:
-    """What fails of the friction model's checks besides μ, re-done from scratch (the certificate's
-    verification): the locked strut's mode and, when the spec names it, the absolute-stability
-    test (its LMIs solved again and numpy-verified). [] when all hold or there is no friction."""
+def friction_problems(p: Params, spec: UncertaintySpec, ctrl, stored=None) -> list[str]:
+    """What fails of the friction model's checks besides μ (the certificate's verification): the
+    locked strut's mode, re-done, and, when the spec names it, the absolute-stability test.
+    ``stored``: the covered test's proof as (multiplier, frequency-condition cover, robstab
+    result), checked by friction_cover.check_covered with no LMI; None: the test run again (its
+    LMIs solved and numpy-verified). [] when all hold or there is no friction."""
     if not spec.friction:
-        return []
+        return [] if stored is None else ["a proof of the friction test is stored, but the claims name "
+                                          "no friction model"]
     locked = locked_mode(p, spec, ctrl)
     if not locked.stable:
         return [f"the locked strut's mode is not stable for this rig and controller ({locked.summary()})"]
+    if stored is not None and spec.friction_test != "zames-falb-covered":
+        return [f"a proof of the covered friction test is stored, but the claims name the friction "
+                f"model {spec.friction_name()!r}"]
     if spec.friction_test != "none":
         try:
             check_friction_test(spec, ctrl)
         except ParamsError as exc:
             return [str(exc)]
+        if stored is not None:
+            return _stored_problems(p, spec, ctrl.R, stored)
         test = _friction_test(p, spec, ctrl.R, None)
         if not test.stable and hasattr(test, "verdicts"):
             bad = next(v for v in test.verdicts if not v.stable)
@@ -191,6 +199,21 @@ def friction_problems(p: Params, spec: UncertaintySpec, ctrl) -> list[str]:
             return [f"the friction's absolute-stability test over {spec.m_range[0]:g}:{spec.m_range[1]:g} kg "
                     f"fails ({test.reason})"]
     return []
+
+
+def _stored_problems(p, spec, R, stored) -> list[str]:
+    """The stored covered test's proof checked on the loop rebuilt from the rig and the spec."""
+    from .friction_cover import check_covered
+
+    try:
+        bad = check_covered(p, spec, float(R), *stored)
+    except (ValueError, np.linalg.LinAlgError) as exc:     # (a cover whose arrays do not fit the loop)
+        bad = [f"the stored proof does not fit the friction loop ({exc})"]
+    if not bad:
+        return []
+    more = f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""
+    return [f"the stored proof of the friction's absolute-stability test over {spec.m_range[0]:g}:"
+            f"{spec.m_range[1]:g} kg does not hold: {bad[0]}{more}"]
 
 
 def mu_analysis(p, spec, plant, omega, res, ctrl=None, gain=None, progress=None) -> MuAnalysis:

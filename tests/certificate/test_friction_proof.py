@@ -1,0 +1,226 @@
+"""The covered friction test's proof stored in a certificate (claims.proof.friction): certify signs
+the test its own analysis ran (once), the verification checks the stored multiplier and covers
+with no LMI and no cover search, a tampered number is refused, and a certificate without the
+stored proof verifies by running the test again.
+
+One certificate for the module, over 104.5-105.5 kg at R = -3000 (the covered test proves it:
+docs/robust.md's covered boundary there is beyond -6700): its analysis runs the covered test,
+minutes, hence the slow mark on every test that uses it; the schema's and the encoding's tests
+use a cover made by hand and are fast."""
+import base64
+import copy
+
+import numpy as np
+import pytest
+
+pytest.importorskip("cvxpy")
+
+from qcar import certificate  # noqa: E402
+from qcar import uncertainty as U  # noqa: E402
+from qcar.certificate import CertificateError  # noqa: E402
+from qcar.certificate import proof as certificate_proof  # noqa: E402
+from qcar.certificate.claims import FRICTION_PROOF_METHOD, check_schema, proof_shapes  # noqa: E402
+from qcar.certificate.keys import load_private_key  # noqa: E402
+from qcar.plant.run import SafetyLimits  # noqa: E402
+from qcar.uncertainty import friction_cover  # noqa: E402
+
+R = -3000.0
+SPEC = U.UncertaintySpec(m_range=(104.5, 105.5), eta_c=0.0, eta_d=0.0, input_unc=0.05, friction=True,
+                         friction_test="zames-falb-covered")
+
+
+def _counting(monkeypatch, module, name):
+    """Wrap module.name to count its calls (the real function runs)."""
+    calls = []
+    real = getattr(module, name)
+
+    def counted(*a, **kw):
+        calls.append(1)
+        return real(*a, **kw)
+
+    monkeypatch.setattr(module, name, counted)
+    return calls
+
+
+@pytest.fixture(scope="module")
+def cert(keys, rig):
+    """The certificate, with the number of covered tests and LMI solves its certify ran."""
+    import qcar.robust.absstab as absstab
+
+    with pytest.MonkeyPatch.context() as mp:
+        tests = _counting(mp, friction_cover, "covered_test")
+        lmis = _counting(mp, absstab, "_solved")
+        c = certificate.certify(rig, "testrig", R, SPEC, 1e-3, 20, SafetyLimits(),
+                                load_private_key(keys / "lab.key"))
+    return c, len(tests), len(lmis)
+
+
+@pytest.fixture
+def no_optimiser(monkeypatch):
+    """Every LMI solve and every cover search of the friction test fails if called."""
+    import qcar.robust.absstab as absstab
+
+    def forbidden(*a, **kw):
+        raise AssertionError("the verification ran an optimiser")
+
+    monkeypatch.setattr(absstab, "_solved", forbidden)
+    for name in ("covered_test", "friction_test", "robust_fdi", "robstab"):
+        monkeypatch.setattr(friction_cover, name, forbidden)
+    monkeypatch.setattr(certificate_proof, "_VERIFIED", {})
+
+
+@pytest.mark.slow
+def test_certify_signs_its_own_run_of_the_test_with_its_proof(cert, rig):
+    c, n_tests, n_lmis = cert
+    assert n_tests == 1 and n_lmis >= 1        # one run of the test: the pre-sign check ran none
+    claims = check_schema(copy.deepcopy(c), "the certificate")
+    fp = claims["proof"]["friction"]
+    assert fp["method"] == FRICTION_PROOF_METHOD
+    m = fp["multiplier"]
+    assert len(m["causal"]) == len(m["anticausal"]) == 4
+    assert sum(abs(x) for x in m["causal"] + m["anticausal"]) < m["m0"]
+    assert 0 < fp["frequency_condition"]["level"] < 1 and fp["stability"]["margin"] > 1
+    assert fp["frequency_condition"]["dt"] == 0.0 and fp["stability"]["dt"] == pytest.approx(1e-3 / 4)
+    # the stored covers are the ones check_covered accepts on the loop rebuilt from the rig
+    M, fdi, stab = certificate_proof.friction_proof(fp)
+    assert friction_cover.check_covered(rig, SPEC, R, M, fdi, stab) == []
+
+
+@pytest.mark.slow
+def test_a_stored_friction_proof_verifies_without_an_lmi(cert, rig, no_optimiser):
+    out = certificate.verify_proof(cert[0]["claims"], rig)
+    assert out["mu_upper"] < 1
+
+
+def _arrays(cover):
+    shapes = proof_shapes(cover["n_intervals"], cover["rows"], cover["cols"])
+    return {k: np.frombuffer(base64.b64decode(cover[k]), dtype=d).reshape(s).copy() for k, (d, s) in shapes.items()}
+
+
+def _put(cover, arrays, n=None):
+    for k, a in arrays.items():
+        cover[k] = base64.b64encode(np.ascontiguousarray(a).tobytes()).decode("ascii")
+    if n is not None:
+        cover["n_intervals"] = n
+
+
+def _tap(fp):
+    """The largest tap moved 0.05 towards zero: the multiplier stays in its class (its taps' sum
+    falls), so only the frequency condition's cover can refuse it."""
+    m = fp["multiplier"]
+    side, j = max(((s, j) for s in ("causal", "anticausal") for j in range(len(m[s]))), key=lambda sj: abs(m[sj[0]][sj[1]]))
+    c = m[side][j]
+    assert abs(c) > 0.05
+    m[side][j] = c - 0.05 * np.sign(c)
+
+
+def _drop_fdi_interval(fp):
+    cov = fp["frequency_condition"]
+    a = _arrays(cov)
+    keep = [j for j in range(cov["n_intervals"]) if j != cov["n_intervals"] // 2]
+    _put(cov, {k: v[keep] for k, v in a.items()}, len(keep))
+
+
+def _widen_stability_interval(fp):
+    cov = fp["stability"]
+    a = _arrays(cov)
+    j = int(np.argmax(np.where(np.isfinite(a["omega"]), a["radius"], 0)))
+    a["radius"][j] *= 3.0
+    _put(cov, a)
+
+
+def _lower_level(fp):
+    fp["frequency_condition"]["level"] *= 0.5
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("edit, says", [
+    (_tap, "frequency condition"),
+    (_drop_fdi_interval, "frequency condition"),
+    (_widen_stability_interval, "robust stability"),
+    (_lower_level, "frequency condition"),
+])
+def test_a_tampered_friction_proof_is_refused(cert, rig, no_optimiser, edit, says):
+    claims = copy.deepcopy(cert[0]["claims"])
+    edit(claims["proof"]["friction"])
+    check_schema({**cert[0], "claims": claims}, "the tampered certificate")     # well-formed: the check decides
+    with pytest.raises(CertificateError, match="the stored proof of the friction's absolute-stability test") as err:
+        certificate.verify_proof(claims, rig)
+    assert says in str(err.value)
+
+
+@pytest.mark.slow
+def test_a_stored_proof_for_another_friction_model_is_refused(cert, rig, no_optimiser):
+    claims = copy.deepcopy(cert[0]["claims"])
+    claims["uncertainty"]["friction"] = SPEC.replace(friction_test="zames-falb").friction_name()
+    with pytest.raises(CertificateError, match="a proof of the covered friction test is stored"):
+        certificate.verify_proof(claims, rig)
+
+
+@pytest.mark.slow
+def test_a_certificate_without_the_stored_proof_verifies_by_running_the_test(cert, rig, monkeypatch):
+    claims = copy.deepcopy(cert[0]["claims"])
+    del claims["proof"]["friction"]
+    monkeypatch.setattr(certificate_proof, "_VERIFIED", {})
+    runs = _counting(monkeypatch, friction_cover, "covered_test")
+    assert certificate.verify_proof(claims, rig)["mu_upper"] < 1
+    assert len(runs) == 1
+
+
+def _hand_made():
+    """A covered test's parts made by hand (a skew cover of two blocks, a robstab cover at h)."""
+    from types import SimpleNamespace
+
+    from qcar.robust.absstab import Multiplier
+    from qcar.robust.mu.intervals import Coverage, Interval
+
+    rng = np.random.default_rng(3)
+    c = lambda *s: rng.normal(size=s) + 1j * rng.normal(size=s)
+    ivs = [Interval(w, r, 0.9, c(2, 2), c(2, 2), c(2, 2)) for w, r in ((0.5, 0.5), (np.inf, 0.9))]
+    fdi = Coverage(upper=0.95, intervals=ivs, dt=0.0, fixed=(True, False), skew=0.8)
+    stab = Coverage(upper=0.5, intervals=ivs[:1], dt=2.5e-4)
+    M = Multiplier(1.0, np.array([0.1, -0.2, 0.05, 0.0]), np.array([0.3, 0.0, -0.01, 0.02]))
+    return SimpleNamespace(multiplier=M, fdi=SimpleNamespace(coverage=fdi), stability=SimpleNamespace(coverage=stab,
+                                                                                                     lower=2.0))
+
+
+def test_the_stored_friction_proof_round_trips_exactly():
+    from qcar.certificate.claims import _check_proof_schema
+
+    test = _hand_made()
+    mu = certificate_proof.proof_claims(test.stability.coverage)
+    stored = certificate_proof.friction_proof_claims(test)
+    _check_proof_schema({**mu, "friction": stored}, True)
+    M, fdi, stab = certificate_proof.friction_proof(stored)
+    want = test.multiplier
+    assert M.m0 == want.m0 and (M.causal == want.causal).all() and (M.anticausal == want.anticausal).all()
+    assert fdi.fixed == (True, False) and fdi.skew == 0.8 and fdi.dt == 0.0 and fdi.upper == 0.95
+    assert stab.lower == 2.0 and stab.coverage.dt == 2.5e-4
+    for got, made in ((fdi, test.fdi.coverage), (stab.coverage, test.stability.coverage)):
+        assert len(got.intervals) == len(made.intervals)
+        for a, b in zip(got.intervals, made.intervals):
+            assert (a.omega, a.radius, a.beta) == (b.omega, b.radius, b.beta)
+            assert all((getattr(a, k) == getattr(b, k)).all() for k in ("D_l", "D_r", "G"))
+
+
+@pytest.mark.parametrize("edit, says", [
+    (lambda f: f.update(method="trust me"), "claims.proof.friction.method"),
+    (lambda f: f.pop("stability"), "claims.proof.friction: must have exactly the entries"),
+    (lambda f: f["multiplier"].update(causal=[0.0] * 65), "claims.proof.friction.multiplier.causal"),
+    (lambda f: f["multiplier"]["anticausal"].__setitem__(1, "0.1"), "claims.proof.friction.multiplier.anticausal[1]"),
+    (lambda f: f["frequency_condition"].update(level=1.5), "claims.proof.friction.frequency_condition.level"),
+    (lambda f: f["frequency_condition"].update(fixed=[1, 0]), "claims.proof.friction.frequency_condition.fixed"),
+    (lambda f: f["frequency_condition"].update(D_l=f["frequency_condition"]["D_l"][:-8]),
+     "claims.proof.friction.frequency_condition.D_l: must be base64 of"),
+    (lambda f: f["stability"].pop("margin"), "claims.proof.friction.stability: must have exactly the entries"),
+    (lambda f: f["stability"].update(n_intervals=10**9), "claims.proof.friction.stability.n_intervals"),
+])
+def test_a_malformed_friction_proof_is_refused_by_the_schema(edit, says):
+    from qcar.certificate.claims import _check_proof_schema
+
+    test = _hand_made()
+    stored = certificate_proof.friction_proof_claims(test)
+    edit(stored)
+    with pytest.raises(CertificateError, match=None) as err:
+        _check_proof_schema({**certificate_proof.proof_claims(test.stability.coverage), "friction": stored}, True)
+    assert says in str(err.value)
