@@ -555,3 +555,19 @@ def test_a_state_space_certificate_carries_a_unit_circle_proof(ss_cert, rig):
     assert claims["proof"]["dt"] == 1e-3 and claims["proof"]["n_intervals"] >= 10
     out = certificate.verify_proof(claims, rig, parse_controller_spec(SS))
     assert out["mu_upper"] == pytest.approx(claims["result"]["mu_upper_peak"], rel=1e-12)
+
+
+def test_a_certificate_larger_than_a_gate_reads_is_not_signed(keys, rig, monkeypatch):
+    """certify refuses what the gate's bounded reader would refuse unread (the covered friction
+    test's proof makes certificates of megabytes): the bound lowered below this one's size."""
+    from qcar.certificate import produce
+    from qcar.plant.run import SafetyLimits
+
+    args = (rig, "testrig", -3000.0, qcar.uncertainty.UncertaintySpec(), 1e-3, 20, SafetyLimits(),
+            certificate.load_private_key(keys / "lab.key"))
+    size = len((json.dumps(certificate.certify(*args), indent=2) + "\n").encode())
+    monkeypatch.setattr(produce, "MAX_CERT_BYTES", size - 1)
+    with pytest.raises(certificate.CertificateError, match=f"would be {size} bytes, above the {size - 1}"):
+        certificate.certify(*args)
+    monkeypatch.setattr(produce, "MAX_CERT_BYTES", size)
+    assert certificate.certify(*args)["claims"]["proof"] is not None

@@ -16,6 +16,7 @@ from qcar.plant.run import MAX_LIMIT_CYCLES, SafetyLimits
 from .claims import (
     LOOP_DELAY,
     LOOP_MODELS,
+    MAX_CERT_BYTES,
     SAMPLED_DATA_LOOP,
     CertificateError,
     as_controller,
@@ -124,6 +125,10 @@ def certify(p, rig_source: str, controller, uncertainty, Ts: float, freqs: int, 
         verify_proof(claims, p, ctrl)       # what the gate will check (no friction LMI), checked before signing
     cert = sign(claims, key)
     check_schema(json.loads(json.dumps(cert)), "the certificate to sign")   # as the gate will read it
+    size = len(_text(cert).encode())
+    if size > MAX_CERT_BYTES:
+        raise CertificateError(f"the certificate would be {size} bytes, above the {MAX_CERT_BYTES} a gate "
+                               "reads; nothing signed")
     return cert
 
 
@@ -143,4 +148,9 @@ def save(cert: dict, path) -> None:
     from qcar.io.outfiles import atomic_write
 
     with atomic_write(path, "--out") as fh:
-        fh.write(json.dumps(cert, indent=2) + "\n")
+        fh.write(_text(cert))
+
+
+def _text(cert: dict) -> str:
+    """The certificate's file as :func:`save` writes it."""
+    return json.dumps(cert, indent=2) + "\n"
