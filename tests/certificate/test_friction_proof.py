@@ -224,3 +224,37 @@ def test_a_malformed_friction_proof_is_refused_by_the_schema(edit, says):
     with pytest.raises(CertificateError, match=None) as err:
         _check_proof_schema({**certificate_proof.proof_claims(test.stability.coverage), "friction": stored}, True)
     assert says in str(err.value)
+
+
+@pytest.mark.slow
+def test_the_hil_gate_checks_the_stored_friction_proof_without_an_lmi(cert, keys, rig, tmp_path, capsys,
+                                                                      no_optimiser):
+    """qcar hil at a rig whose gate asks for absstab over this certificate's range: the drive is
+    enabled with the LMI solver and the cover searches made to fail; with one tap of the stored
+    multiplier moved (and signed again by the trusted key) it is refused, nothing written."""
+    from qcar.certificate import save, sign
+    from qcar.cli import main
+
+    rig_file = tmp_path / "fc.toml"
+    rig.save(rig_file)
+    (tmp_path / "fc.gate.toml").write_text(f'trusted_keys = ["{keys / "lab.pub"}"]\nweaker_than_defaults = true\n'
+                                           '[minimum]\nmass_range = [104.5, 105.5]\nfriction = "absstab"\n')
+
+    def hil(path):
+        log = tmp_path / f"log-{path.stem}"
+        code = main(["hil", "--controller", f"velocity:{R!r}", "--mass", "105", "--duration", "0.2",
+                     "--log-dir", str(log), "--quiet", "--rig", str(rig_file), "--certificate", str(path),
+                     "--trust", str(keys / "lab.pub")])
+        return code, log, capsys.readouterr().err
+
+    good = tmp_path / "good.json"
+    save(cert[0], good)
+    code, log, err = hil(good)
+    assert code == 0, err
+    claims = copy.deepcopy(cert[0]["claims"])
+    _tap(claims["proof"]["friction"])
+    bad = tmp_path / "bad.json"
+    save(sign(claims, load_private_key(keys / "lab.key")), bad)
+    code, log, err = hil(bad)
+    assert code == 2 and "the stored proof of the friction's absolute-stability test" in err, err
+    assert len(err.strip().splitlines()) == 1 and not log.exists()
