@@ -133,12 +133,21 @@ def _lower_level(fp):
     fp["frequency_condition"]["level"] *= 0.5
 
 
+def _stability_cover_as_fdi(fp):
+    """The robstab cover (another block structure, M 8x8 at dt = h) put in the frequency
+    condition's place: well-formed, but it fits no part of the frequency condition's loop."""
+    fc = fp["frequency_condition"]
+    fp["frequency_condition"] = {**{k: v for k, v in fp["stability"].items() if k != "margin"},
+                                 "level": fc["level"], "fixed": fc["fixed"]}
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("edit, says", [
     (_tap, "frequency condition"),
     (_drop_fdi_interval, "frequency condition"),
     (_widen_stability_interval, "robust stability"),
     (_lower_level, "frequency condition"),
+    (_stability_cover_as_fdi, "frequency condition"),
 ])
 def test_a_tampered_friction_proof_is_refused(cert, rig, no_optimiser, edit, says):
     claims = copy.deepcopy(cert[0]["claims"])
@@ -221,9 +230,18 @@ def test_a_malformed_friction_proof_is_refused_by_the_schema(edit, says):
     test = _hand_made()
     stored = certificate_proof.friction_proof_claims(test)
     edit(stored)
-    with pytest.raises(CertificateError, match=None) as err:
+    with pytest.raises(CertificateError) as err:
         _check_proof_schema({**certificate_proof.proof_claims(test.stability.coverage), "friction": stored}, True)
     assert says in str(err.value)
+
+
+def test_a_friction_cover_with_a_value_that_is_not_finite_is_refused():
+    test = _hand_made()
+    test.fdi.coverage.intervals[1].radius = float("nan")       # (an interval of that cover only)
+    stored = certificate_proof.friction_proof_claims(test)
+    with pytest.raises(CertificateError, match=r"claims\.proof\.friction\.frequency_condition\.radius: holds a value that is "
+                                               "not a finite number"):
+        certificate_proof.friction_proof(stored)
 
 
 @pytest.mark.slow

@@ -51,7 +51,8 @@ FORMAT = "qcar-mu-certificate/3"
 # The proof dominates the size: ~1.6 kB per frequency interval for the reduced LFR's 5x5 structure
 # (~0.5 MB for velocity feedback), ~13 kB per interval for the paper LFR's 21x21; the covered friction
 # test's proof adds its two covers (8.2 MB measured at 104.5-105.5 kg: 979 intervals of 9x9, 757 of
-# 8x8). Bigger: refused unread (and never signed: qcar.certificate.produce).
+# 8x8; 1360 and 1275 intervals over 45-125 kg). Bigger: refused unread (and never signed:
+# qcar.certificate.produce).
 MAX_CERT_BYTES = 32 * 1024 * 1024
 MAX_KEY_BYTES = 16 * 1024
 # The loop models by the names this format gives them (claims.loop.model): velocity feedback on the
