@@ -3,9 +3,9 @@ the test its own analysis ran (once), the verification checks the stored multipl
 with no LMI and no cover search, a tampered number is refused, and a certificate without the
 stored proof verifies by running the test again.
 
-One certificate for the module, over 104.5-105.5 kg at R = -3000 (the covered test proves it:
-docs/robust.md's covered boundary there is beyond -6700): its analysis runs the covered test,
-minutes, hence the slow mark on every test that uses it; the schema's and the encoding's tests
+One certificate for the module, over 104.5-105.5 kg at R = -3000 (well inside the covered
+boundaries of docs/robust.md, about -6800 on 105-115 kg): its analysis runs the covered test, about
+a minute, hence the slow mark on every test that uses it; the schema's and the encoding's tests
 use a cover made by hand and are fast."""
 import base64
 import copy
