@@ -159,6 +159,40 @@ def test_a_tampered_friction_proof_is_refused(cert, rig, no_optimiser, edit, say
 
 
 @pytest.mark.slow
+def test_the_stored_proof_is_checked_on_the_loop_at_the_claims_sample_time(cert, rig, no_optimiser, monkeypatch):
+    """The friction loop is rebuilt at claims.loop.Ts: the 1 ms loop's proof proves nothing about
+    the loop sampled at 2 ms, and the verification hands the claims' Ts to the check."""
+    from qcar.plant.controllers import parse_controller_spec
+
+    claims = cert[0]["claims"]
+    stored = certificate_proof.friction_proof(claims["proof"]["friction"])
+    spec = certificate_proof.claims_spec(rig, claims["uncertainty"])
+    ctrl = parse_controller_spec(f"velocity:{R:g}")
+    assert U.friction_problems(rig, spec, ctrl, stored, Ts=1e-3) == []
+    bad = U.friction_problems(rig, spec, ctrl, stored, Ts=2e-3)
+    assert bad and "the stored proof of the friction's absolute-stability test" in bad[0]
+    seen = []
+    real = U.friction_problems
+    monkeypatch.setattr(U, "friction_problems", lambda *a, **kw: seen.append(kw.get("Ts")) or real(*a, **kw))
+    certificate.verify_proof(claims, rig)
+    assert seen == [claims["loop"]["Ts"]] == [1e-3]
+
+
+@pytest.mark.slow
+def test_certify_at_another_sample_time_tests_the_friction_loop_at_that_sample_time(keys, rig, monkeypatch):
+    """The same gain and range at Ts = 2 ms: μ stays below 1 (0.977), but the friction loop with
+    twice the sampling delay has no multiplier at the middle mass, so nothing is proved; the
+    1 ms loop's test (the module's certificate) would have passed it."""
+    seen = []
+    real = friction_cover.covered_test
+    monkeypatch.setattr(friction_cover, "covered_test", lambda *a, **kw: seen.append(kw.get("Ts")) or real(*a, **kw))
+    c = certificate.certify(rig, "testrig", R, SPEC, 2e-3, 20, SafetyLimits(), load_private_key(keys / "lab.key"))
+    assert seen == [2e-3]
+    assert c["claims"]["loop"]["Ts"] == 2e-3 and c["claims"]["result"]["mu_upper_peak"] < 1
+    assert c["claims"]["result"]["robustly_stable"] is False and c["claims"]["proof"] is None
+
+
+@pytest.mark.slow
 def test_a_stored_proof_for_another_friction_model_is_refused(cert, rig, no_optimiser):
     claims = copy.deepcopy(cert[0]["claims"])
     claims["uncertainty"]["friction"] = SPEC.replace(friction_test="zames-falb").friction_name()

@@ -4,6 +4,7 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 
 import can
 import numpy as np
@@ -63,7 +64,6 @@ def test_remote_server_carries_frames_between_clients():
             b.shutdown()
 
 
-
 def test_two_servers_in_one_process_carry_only_their_own_frames():
     with RemoteServer() as one, RemoteServer() as other:
         a, b = parse_bus_spec(one.spec).open(), parse_bus_spec(other.spec).open()
@@ -78,19 +78,18 @@ def test_two_servers_in_one_process_carry_only_their_own_frames():
 def test_a_stopped_server_ends_its_open_connections():
     """A client still connected when its server stops: the connection's thread that forwards the
     virtual bus's frames to it ends (it would carry frames into whatever runs next)."""
-    def forwarding():
-        return [t for t in threading.enumerate()
-                if getattr(getattr(t, "_target", None), "__name__", "") == "_send_to_client"]
-
     server = RemoteServer().start()
     bus = parse_bus_spec(server.spec).open()
     try:
-        mine = [t for t in forwarding() if t.is_alive()]
-        assert len(mine) >= 1
+        # (the server answers the client before it starts the connection's forwarding thread)
+        deadline = time.monotonic() + 30
+        while not (server._server.clients and server._server.clients[0]._send_thread.is_alive()):
+            assert time.monotonic() < deadline, "the connection's forwarding thread never started"
+            time.sleep(0.01)
+        forwarding = server._server.clients[0]._send_thread
         server.stop()
-        for t in mine:
-            t.join(5)
-        assert not any(t.is_alive() for t in mine)
+        forwarding.join(5)
+        assert not forwarding.is_alive()
     finally:
         bus.shutdown()
 

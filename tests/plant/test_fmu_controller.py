@@ -47,7 +47,6 @@ def test_fmu_controller_in_compare_equals_the_built_in_one(vel_fmu):
             np.testing.assert_array_equal(a["F_cmd"], b["F_cmd"])
 
 
-
 def test_runs_started_together_leave_the_working_directory_where_it_was(vel_fmu, monkeypatch):
     """FMPy loads an FMU's library from inside its binaries folder and changes back; the batch's
     two threads (four cases each) each make an instance per run. A load that takes 20 ms (a slow

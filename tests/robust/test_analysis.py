@@ -149,7 +149,7 @@ def test_robstab_of_uncertainty_in_no_loop_is_an_infinite_margin_exactly():
         r = robstab(sys)
         assert r.lower == r.upper == float("inf") and r.nominally_stable and r.destabilizing == {}
         assert "no loop" in r.guarantee
-    looped = feedback(d * G, 1)                   # the same atom inside a loop is analysed as before
+    looped = feedback(d * G, 1)                   # the same atom inside a loop: a finite, proved margin
     r = robstab(looped)
     assert np.isfinite(r.lower) and r.guarantee == "whole frequency axis"
     unstable = d * ct.tf([1.0], [1.0, -1.0])

@@ -168,8 +168,9 @@ def test_rotated_frame_scalings_on_the_paper_lfr_certify_the_bound():
     frames are ill-conditioned (T^H T with eigenvalues -1e-3 .. 5e14 on some CPUs' kernels): every
     bound returned certifies on M, because scalings that are not positive definite are dropped
     for Osborne's frame.  (Known: where the optimiser's own T is that ill-conditioned in Osborne's
-    frame, here at 3.4e5 rad/s, the returned D may not be positive definite either; the interval
-    proof gives such a point no interval and places others.)"""
+    frame (at 3.4e5 rad/s on one CPU's kernels) the returned D may not be positive definite either; the interval
+    proof gives such a point no interval and places others; so a returned bound whose scalings
+    are positive definite certifies.)"""
     from qcar.robust.mu.intervals import LFTData
 
     p = qcar.Params.testrig()
@@ -185,4 +186,6 @@ def test_rotated_frame_scalings_on_the_paper_lfr_certify_the_bound():
                    if not check_upper_bound(Ms[k], blk, res.upper[k] * (1 + 1e-9) + 1e-14,
                                             type(res.scalings)(res.scalings.D_l[k], res.scalings.D_r[k],
                                                                res.scalings.G[k]))[0]]
-    assert len(uncertified) <= 1, uncertified  # (the Osborne-frame case of the docstring)
+    not_pd = [k for k in range(len(Ms)) if min(np.linalg.eigvalsh(res.scalings.D_l[k])[0],
+                                               np.linalg.eigvalsh(res.scalings.D_r[k])[0]) <= 0]
+    assert set(uncertified) <= set(not_pd), (uncertified, not_pd)   # (only the Osborne-frame case)

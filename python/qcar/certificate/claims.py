@@ -316,7 +316,7 @@ def _check_friction_proof_schema(fp) -> None:
     fixed = fc["fixed"]
     if not (isinstance(fixed, list) and 1 <= len(fixed) <= MAX_CHANNELS and all(isinstance(x, bool) for x in fixed)):
         raise CertificateError(f"{where}.frequency_condition.fixed: must be a list of 1..{MAX_CHANNELS} "
-                               "true/false (one per uncertainty block)")
+                               "true/false (one per block, the performance block last)")
     st = _check_cover_schema(fp["stability"], f"{where}.stability", {"margin"})
     check_number(st["margin"], f"{where}.stability.margin", 0.0, 1e12)
 

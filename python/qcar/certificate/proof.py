@@ -144,7 +144,7 @@ def verify_proof(claims: dict, params, controller=None) -> dict:
     only, so ``controller`` (the one that will run) must be given for that kind and match it.
     The friction model's checks follow (qcar.uncertainty.friction_problems): a stored
     ``proof.friction`` is checked on the friction loop rebuilt from the rig and the claims; a
-    certificate without one (a gridded test, or made before the proof was stored) has its test
+    certificate without one (a gridded test, or a covered one without the entry) has its test
     run again.
     """
     from types import SimpleNamespace
@@ -180,7 +180,7 @@ def verify_proof(claims: dict, params, controller=None) -> dict:
     # stored proof checked (no LMI), or, for a certificate without one, the test run again
     stored = claims["proof"].get("friction")
     problems = U.friction_problems(params, claims_spec(params, claims["uncertainty"]), controller,
-                                   None if stored is None else friction_proof(stored))
+                                   None if stored is None else friction_proof(stored), Ts=float(claims["loop"]["Ts"]))
     if problems:
         raise CertificateError(f"{problems[0]}: not proved")
     _VERIFIED[key] = {"mu_upper": chk.upper, "n_intervals": chk.n_intervals}

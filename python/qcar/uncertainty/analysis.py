@@ -146,7 +146,7 @@ def analyse(p: Params, spec: UncertaintySpec, R, kind: str | None = None, omega=
     cl = rs_setup(p, plant, spec, R, Ts=Ts, pade_order=pade_order)
     omega = DEFAULT_OMEGA if omega is None else np.asarray(omega, float)
     res = robstab(cl, omega, fixed=fixed, progress=progress, dynamic_values=False, **sweep_kw)
-    return mu_analysis(p, spec, plant, omega, res, gain=R, progress=friction_progress)
+    return mu_analysis(p, spec, plant, omega, res, gain=R, progress=friction_progress, Ts=Ts)
 
 
 def check_friction_test(spec: UncertaintySpec, ctrl=None) -> None:
@@ -158,23 +158,25 @@ def check_friction_test(spec: UncertaintySpec, ctrl=None) -> None:
                           f"feedback (velocity:R) only, not {getattr(ctrl, 'spec', ctrl)!r}; use the screening")
 
 
-def _friction_test(p, spec, gain, progress):
-    """The spec's friction test of the gain: proved over the range, or gridded at its masses."""
+def _friction_test(p, spec, gain, progress, Ts: float):
+    """The spec's friction test of the gain in the loop sampled at Ts: proved over the range, or
+    gridded at its masses."""
     if spec.friction_test == "zames-falb-covered":
         from .friction_cover import covered_test
 
-        return covered_test(p, spec, float(gain), progress=progress)
+        return covered_test(p, spec, float(gain), Ts=Ts, progress=progress)
     from .friction_absstab import gridded_test
 
-    return gridded_test(p, spec.m_range, float(gain), progress=progress)
+    return gridded_test(p, spec.m_range, float(gain), progress=progress, Ts=Ts)
 
 
-def friction_problems(p: Params, spec: UncertaintySpec, ctrl, stored=None) -> list[str]:
+def friction_problems(p: Params, spec: UncertaintySpec, ctrl, stored=None, Ts: float = 1e-3) -> list[str]:
     """What fails of the friction model's checks besides μ (the certificate's verification): the
     locked strut's mode, re-done, and, when the spec names it, the absolute-stability test.
     ``stored``: the covered test's proof as (multiplier, frequency-condition cover, robstab
     result), checked by friction_cover.check_covered with no LMI; None: the test run again (its
-    LMIs solved and numpy-verified). [] when all hold or there is no friction."""
+    LMIs solved and numpy-verified). ``Ts``: the loop's sample time (the claims'). [] when all hold
+    or there is no friction."""
     if not spec.friction:
         return [] if stored is None else ["a proof of the friction test is stored, but the claims name "
                                           "no friction model"]
@@ -190,8 +192,8 @@ def friction_problems(p: Params, spec: UncertaintySpec, ctrl, stored=None) -> li
         except ParamsError as exc:
             return [str(exc)]
         if stored is not None:
-            return _stored_problems(p, spec, ctrl.R, stored)
-        test = _friction_test(p, spec, ctrl.R, None)
+            return _stored_problems(p, spec, ctrl.R, stored, Ts)
+        test = _friction_test(p, spec, ctrl.R, None, Ts)
         if not test.stable and hasattr(test, "verdicts"):
             bad = next(v for v in test.verdicts if not v.stable)
             return [f"the friction's absolute-stability test fails at m_C = {bad.m_C:g} kg ({bad.result.reason})"]
@@ -201,12 +203,12 @@ def friction_problems(p: Params, spec: UncertaintySpec, ctrl, stored=None) -> li
     return []
 
 
-def _stored_problems(p, spec, R, stored) -> list[str]:
+def _stored_problems(p, spec, R, stored, Ts: float) -> list[str]:
     """The stored covered test's proof checked on the loop rebuilt from the rig and the spec."""
     from .friction_cover import check_covered
 
     try:
-        bad = check_covered(p, spec, float(R), *stored)
+        bad = check_covered(p, spec, float(R), *stored, Ts=Ts)
     except (ValueError, np.linalg.LinAlgError) as exc:     # (a cover whose arrays do not fit the loop)
         bad = [f"the stored proof does not fit the friction loop ({exc})"]
     if not bad:
@@ -216,7 +218,7 @@ def _stored_problems(p, spec, R, stored) -> list[str]:
             f"{spec.m_range[1]:g} kg does not hold: {bad[0]}{more}"]
 
 
-def mu_analysis(p, spec, plant, omega, res, ctrl=None, gain=None, progress=None) -> MuAnalysis:
+def mu_analysis(p, spec, plant, omega, res, ctrl=None, gain=None, progress=None, Ts: float = 1e-3) -> MuAnalysis:
     """The MuAnalysis (μ peaks, worst parameters in engineering units) of robstab's result; with
     the friction screening also the locked strut's mode of the controller ``ctrl`` (None: a
     static gain) and, when the spec asks for it and μ < 1, the friction's absolute-stability
@@ -235,7 +237,7 @@ def mu_analysis(p, spec, plant, omega, res, ctrl=None, gain=None, progress=None)
                      sw.upper, sw.lower, res, **about)
     if spec.friction_test != "none" and out.mu_upper_peak < 1 and out.locked is not None and out.locked.stable:
         R = gain if gain is not None else getattr(ctrl, "R", None)
-        out.friction_test = _friction_test(p, spec, R, progress)
+        out.friction_test = _friction_test(p, spec, R, progress, Ts)
     return out
 
 
@@ -271,7 +273,7 @@ def analyse_controller(p: Params, spec: UncertaintySpec, ctrl, kind: str | None 
     cl = discrete_closed_loop(p, plant, spec, ctrl, Ts, pade_order)
     omega = discrete_omega(Ts) if omega is None else np.asarray(omega, float)
     res = robstab(cl, omega, fixed=fixed, progress=progress, **sweep_kw)
-    return mu_analysis(p, spec, plant, omega, res, ctrl, progress=friction_progress)
+    return mu_analysis(p, spec, plant, omega, res, ctrl, progress=friction_progress, Ts=Ts)
 
 
 def analyse_gain(p: Params, spec: UncertaintySpec, R: float, freqs: int = 220, plant: PlantLFR | None = None,

@@ -248,7 +248,7 @@ class GriddedTest:
 
 
 def gridded_test(p: Params, m_range, R: float, order: int = TEST_ORDER, n: int = TEST_MASSES,
-                 progress=None) -> GriddedTest:
+                 progress=None, Ts: float = 1e-3) -> GriddedTest:
     """The absolute-stability test of velocity feedback R at ``n`` masses spread over ``m_range``
     (the ends first: the limits of velocity feedback move monotonically with the payload, so a
     failing end is found with the fewest LMIs); ``progress(text)`` is told of each mass."""
@@ -258,7 +258,7 @@ def gridded_test(p: Params, m_range, R: float, order: int = TEST_ORDER, n: int =
     t0, done = time.perf_counter(), []
     for i in order_of_test:
         t = time.perf_counter()
-        v = friction_test(p, float(grid[i]), R, "zames-falb", order=order)
+        v = friction_test(p, float(grid[i]), R, "zames-falb", order=order, Ts=Ts)
         done.append(v)
         if progress is not None:
             progress(f"friction test (Zames-Falb, order {order}) at m_C = {grid[i]:g} kg: "

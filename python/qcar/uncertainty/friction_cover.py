@@ -145,7 +145,7 @@ def covered_test(p: Params, spec: UncertaintySpec, R: float, order: int = TEST_O
               if spec.eta_c or spec.eta_d else ", no strut band")
     covers += f", input uncertainty {spec.input_unc:g}" if spec.input_unc else ", no input uncertainty"
     if multiplier is None:
-        v = friction_test(p, 0.5 * (lo + hi), float(R), criterion, order=order)
+        v = friction_test(p, 0.5 * (lo + hi), float(R), criterion, order=order, Ts=Ts)
         say(f"friction test: multiplier at m_C = {0.5 * (lo + hi):g} kg {'found' if v.stable else 'NOT found'} "
             f"in {time.perf_counter() - t0:.1f} s")
         if not v.stable:
@@ -186,6 +186,7 @@ def check_covered(p: Params, spec: UncertaintySpec, R: float, multiplier: Multip
     if not chk.ok:
         problems += [f"frequency condition: {x}" for x in chk.problems]
     stab = check_certificate(stability, G)
-    if not (stab.ok and stability.lower > 1):
-        problems += [f"robust stability: {x}" for x in (stab.problems or [f"margin {stability.lower:.6g} <= 1"])]
+    if not (stab.ok and stab.upper < 1 and stability.lower > 1):   # (the proved peak itself below 1)
+        problems += [f"robust stability: {x}" for x in (stab.problems or [f"margin {stability.lower:.6g}, proved "
+                                                                           f"peak {stab.upper:.6g}: not below 1"])]
     return problems
