@@ -13,6 +13,7 @@ saying how many chunks are saved.
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 import socket
 import sys
@@ -225,10 +226,19 @@ def run(camp: Campaign, out, scheduler: str = "local", workers: int = 2, resume:
                           f"done; Dask dashboard {cl.dashboard_link}", file=sys.stderr, flush=True)
                 _run_chunks(cl, camp, out, todo, roads, per, len(all_chunks), len(done), progress)
         except KeyboardInterrupt as e:     # before the first chunk came back (starting the cluster)
+            _quiet_event_loop()
             raise CampaignIncomplete(f"interrupted{f' by {e}' if str(e) else ''}", len(done), len(all_chunks),
                                      interrupted=True) from None
     return {"cases": len(all_chunks) * per, "chunks": len(all_chunks), "chunks_before": len(done),
             "chunks_run": len(todo), "seconds": time.perf_counter() - t0}
+
+
+def _quiet_event_loop() -> None:
+    """After Ctrl-C: the wait it broke leaves its callback in Dask's event loop, which fails as the
+    client closes, and tornado logs that failure with a traceback; it is the interrupt's own
+    consequence, so not shown (the run says what was saved and how to continue). The level stays
+    raised for the rest of the process: the command ends here."""
+    logging.getLogger("tornado.application").setLevel(logging.CRITICAL)
 
 
 def _dask_errors() -> tuple:
@@ -268,6 +278,7 @@ def _run_chunks(client, camp, out, todo, roads, per, n_chunks, n_done, progress)
                 fut.release()
                 bar.update(per)
         except KeyboardInterrupt as e:
+            _quiet_event_loop()
             raise CampaignIncomplete(f"interrupted{f' by {e}' if str(e) else ''}", _saved(out, saved), n_chunks,
                                      interrupted=True) from None
         except errors as e:
