@@ -177,15 +177,14 @@ def friction_problems(p: Params, spec: UncertaintySpec, ctrl, stored=None, Ts: f
     result), checked by friction_cover.check_covered with no LMI; None: the test run again (its
     LMIs solved and numpy-verified). ``Ts``: the loop's sample time (the claims'). [] when all hold
     or there is no friction."""
-    if not spec.friction:
-        return [] if stored is None else ["a proof of the friction test is stored, but the claims name "
-                                          "no friction model"]
-    locked = locked_mode(p, spec, ctrl)
-    if not locked.stable:
-        return [f"the locked strut's mode is not stable for this rig and controller ({locked.summary()})"]
     if stored is not None and spec.friction_test != "zames-falb-covered":
         return [f"a proof of the covered friction test is stored, but the claims name the friction "
                 f"model {spec.friction_name()!r}"]
+    if not spec.friction:
+        return []
+    locked = locked_mode(p, spec, ctrl)
+    if not locked.stable:
+        return [f"the locked strut's mode is not stable for this rig and controller ({locked.summary()})"]
     if spec.friction_test != "none":
         try:
             check_friction_test(spec, ctrl)
